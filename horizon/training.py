@@ -71,6 +71,7 @@ RESUME_KEYS = (
     "epochs",
     "batch_sequences",
     "clip_length",
+    "init_from",
     "clips_per_epoch",
     "seed",
     "lr",
@@ -244,6 +245,15 @@ class Trainer:
         if args.resume and resume.is_file():
             self.model, extra = load_checkpoint(resume, map_location="cpu")
             self._check_resume(extra.get("args", {}))
+        elif args.init_from:
+            extra = {}
+            self.model, _ = load_checkpoint(Path(args.init_from), map_location="cpu")
+            if self.model.config.name != args.preset:
+                raise TrainingError(
+                    f"--init-from {args.init_from} holds preset {self.model.config.name!r}, "
+                    f"not --preset {args.preset!r}"
+                )
+            self.log(f"weights from {args.init_from} (fresh optimizer, schedule and loss blend)")
         else:
             extra = {}
             self.model = create_model(args.preset, **overrides)
@@ -662,6 +672,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--epochs", type=int, required=True)
     parser.add_argument("--out", required=True, help="run folder (checkpoints and logs)")
     parser.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
+    parser.add_argument(
+        "--init-from",
+        metavar="CKPT",
+        help="start from this checkpoint's weights (same preset) with a fresh optimizer, "
+        "learning-rate schedule and loss blend: a second training stage",
+    )
     parser.add_argument("--batch-sequences", type=int, default=4, help="clips per batch (B)")
     parser.add_argument("--clip-length", type=int, default=8, help="frames per clip (S)")
     parser.add_argument("--clips-per-epoch", type=int, default=None, help="default: the dataset's")

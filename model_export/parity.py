@@ -5,6 +5,14 @@ Both sides see the same uint8 frames. The torch side runs :class:`~model_export.
 state tensor are compared at every step, so a drift that only shows after many steps is caught.
 By default two streams run side by side (the sequence and its reverse), which also checks the
 dynamic batch.
+
+The pass rule: every element must satisfy ``|torch - onnx| <= tolerance * max(1, |torch|)``, i.e. the
+tolerance is absolute for values up to 1 in magnitude (omega, theta and the tanh-bounded hidden
+states ``h`` always are) and relative beyond. The ConvLSTM cell states ``c`` are unbounded sums
+over time (|c| reaches ~64 in the shipped model), and float32 carries about 7 significant digits:
+one rounding step at |c| = 64 is 7.6e-6 and a few dozen accumulate over 64 steps, so a purely
+absolute 1e-4 on ``c`` would test the float format rather than the export. The raw absolute
+differences are reported beside the scaled ones.
 """
 
 from __future__ import annotations
@@ -46,9 +54,10 @@ class ParityReport:
     Attributes:
         steps, batch: the run's length and number of parallel streams.
         max_abs: per tensor name, the max |a - b| over all steps.
-        per_step: (T,) the max over all tensors at each step.
-        tolerance: the pass threshold.
+        per_step: (T,) the max over all tensors at each step of the scaled difference.
+        tolerance: the pass threshold on the scaled difference (see the module docstring).
         scales: per tensor name, the max |value| of the reference (to read the differences by).
+        max_scaled: per tensor name, the max of |a - b| / max(1, |a|) over all elements.
     """
 
     steps: int
@@ -57,9 +66,15 @@ class ParityReport:
     per_step: F32
     tolerance: float
     scales: dict[str, float] = field(default_factory=dict)
+    max_scaled: dict[str, float] = field(default_factory=dict)
 
     @property
     def worst(self) -> float:
+        """The largest scaled difference: what the verdict is taken on."""
+        return max((self.max_scaled or self.max_abs).values())
+
+    @property
+    def worst_abs(self) -> float:
         return max(self.max_abs.values())
 
     @property
@@ -70,11 +85,13 @@ class ParityReport:
         """A few lines for the console: the verdict, then each tensor's max difference."""
         verdict = "PASS" if self.passed else "FAIL"
         lines = [
-            f"parity {verdict}: {self.steps} steps x {self.batch} streams, max |torch - onnx| = "
-            f"{self.worst:.3g} (tolerance {self.tolerance:g}); worst step {int(np.argmax(self.per_step))}"
+            f"parity {verdict}: {self.steps} steps x {self.batch} streams, max |torch - onnx| / "
+            f"max(1, |torch|) = {self.worst:.3g} (tolerance {self.tolerance:g}); max absolute "
+            f"{self.worst_abs:.3g}; worst step {int(np.argmax(self.per_step))}"
         ]
         lines += [
-            f"  {name:<10} {value:.3g}  (max |value| {self.scales.get(name, float('nan')):.3g})"
+            f"  {name:<10} abs {value:.3g}  scaled {self.max_scaled.get(name, value):.3g}  "
+            f"(max |value| {self.scales.get(name, float('nan')):.3g})"
             for name, value in self.max_abs.items()
         ]
         return "\n".join(lines)
@@ -84,8 +101,11 @@ class ParityReport:
             "steps": self.steps,
             "batch": self.batch,
             "max_abs": self.max_abs,
+            "max_scaled": self.max_scaled,
             "max_value": self.scales,
+            "rule": "|torch - onnx| <= tolerance * max(1, |torch|) elementwise",
             "worst": self.worst,
+            "worst_abs": self.worst_abs,
             "tolerance": self.tolerance,
             "passed": self.passed,
         }
@@ -140,7 +160,7 @@ def onnx_trace(
 
 
 def compare(a: StepTrace, b: StepTrace, tolerance: float = FP32_TOLERANCE) -> ParityReport:
-    """Per-tensor and per-step max absolute differences between two traces of the same run.
+    """Per-tensor and per-step differences between two traces of the same run (``a`` the reference).
 
     Raises:
         ValueError: when the traces hold different tensors or shapes.
@@ -148,6 +168,7 @@ def compare(a: StepTrace, b: StepTrace, tolerance: float = FP32_TOLERANCE) -> Pa
     if a.values.keys() != b.values.keys():
         raise ValueError(f"traces differ in tensors: {sorted(a.values)} vs {sorted(b.values)}")
     max_abs: dict[str, float] = {}
+    max_scaled: dict[str, float] = {}
     scales: dict[str, float] = {}
     per_step = np.zeros(a.steps, dtype=np.float32)
     for name, left in a.values.items():
@@ -156,12 +177,15 @@ def compare(a: StepTrace, b: StepTrace, tolerance: float = FP32_TOLERANCE) -> Pa
             raise ValueError(f"{name}: shapes differ, {left.shape} vs {right.shape}")
         diff = np.abs(left.astype(np.float64) - right.astype(np.float64))
         diff = np.where(np.isnan(diff), np.inf, diff)
-        step_max = diff.reshape(diff.shape[0], -1).max(axis=1)
-        max_abs[name] = float(step_max.max())
+        scaled = diff / np.maximum(1.0, np.abs(left.astype(np.float64)))
+        scaled = np.where(np.isnan(scaled), np.inf, scaled)
+        max_abs[name] = float(diff.max())
+        max_scaled[name] = float(scaled.max())
         scales[name] = float(np.nanmax(np.abs(left))) if left.size else 0.0
+        step_max = scaled.reshape(scaled.shape[0], -1).max(axis=1)
         per_step = np.maximum(per_step, step_max.astype(np.float32))
     batch = int(next(iter(a.values.values())).shape[1])
-    return ParityReport(a.steps, batch, max_abs, per_step, tolerance, scales)
+    return ParityReport(a.steps, batch, max_abs, per_step, tolerance, scales, max_scaled)
 
 
 def check_parity(
@@ -180,7 +204,7 @@ def check_parity(
         onnx_path: the exported file (its metadata gives the state names and shapes).
         frames: the sequence, already fitted to the network input.
         streams: parallel streams (``>= 2`` also exercises the dynamic batch).
-        tolerance: max allowed absolute difference.
+        tolerance: max allowed difference, absolute up to |value| 1 and relative beyond.
         threads: onnxruntime intra-op threads (``None``: its default).
     """
     metadata = read_metadata(onnx_path)

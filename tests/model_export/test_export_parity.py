@@ -86,3 +86,20 @@ def test_stream_batch_runs_the_sequence_both_ways(frames: np.ndarray) -> None:
     assert batches.shape == (5, 2, 48, 96, 3)
     np.testing.assert_array_equal(batches[:, 0], frames[:5])
     np.testing.assert_array_equal(batches[:, 1], frames[:5][::-1])
+
+
+def test_the_tolerance_is_absolute_up_to_one_and_relative_beyond() -> None:
+    # A cell state near 64 differing by 1.7e-4 (22 float32 steps there) passes; the same absolute
+    # difference on a value below 1 (omega) fails, and so does a 1e-3 relative drift at 64.
+    big = np.full((4, 1, 2), 64.0, np.float32)
+    a = StepTrace({"omega": np.full((4, 1), 0.3, np.float32), "c_out_1": big})
+    drifted = StepTrace({"omega": a.values["omega"].copy(), "c_out_1": big + np.float32(1.7e-4)})
+    report = compare(a, drifted)
+    assert report.passed, report.format()
+    assert report.max_abs["c_out_1"] > FP32_TOLERANCE
+    assert report.max_scaled["c_out_1"] == pytest.approx(1.7e-4 / 64, rel=0.05)
+
+    drifted.values["omega"][3, 0] += np.float32(1.7e-4)
+    assert not compare(a, drifted).passed
+    relative = StepTrace({"omega": a.values["omega"], "c_out_1": big * np.float32(1.001)})
+    assert not compare(a, relative).passed
