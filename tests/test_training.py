@@ -170,3 +170,26 @@ def test_adamw_resumes_exactly_too(tiny: Path, tmp_path: Path) -> None:
     assert training.main(_argv(tiny, resumed, *extra, "--max-steps", "4")) == 0
     assert training.main(_argv(tiny, resumed, *extra, "--resume")) == 0
     _assert_same(_weights(straight / "last.pt"), _weights(resumed / "last.pt"))
+
+
+def test_init_from_starts_a_second_stage_from_the_weights_with_a_fresh_schedule(
+    tiny: Path, tmp_path: Path
+) -> None:
+    first = tmp_path / "stage1"
+    assert training.main(_argv(tiny, first, "--max-steps", "3")) == 0
+    stage1 = _weights(first / "last.pt")
+    second = tmp_path / "stage2"
+    argv = _argv(tiny, second, "--init-from", str(first / "last.pt"), "--max-steps", "1")
+    argv[argv.index("--epochs") + 1] = "1"
+    assert training.main([*argv, "--lr", "1e-12", "--optimizer", "adamw"]) == 0
+    _, extra = load_checkpoint(second / "last.pt")
+    assert extra["global_step"] == 1 and extra["args"]["init_from"] == str(first / "last.pt")
+    after = _weights(second / "last.pt")
+    learned = [k for k in stage1 if "running_" not in k and "num_batches" not in k]
+    for key in learned:  # BatchNorm statistics move in one training step; the weights may not
+        torch.testing.assert_close(after[key], stage1[key], rtol=0, atol=1e-6, msg=key)
+
+    other = _argv(tiny, tmp_path / "wrong", "--init-from", str(first / "last.pt"))
+    other[other.index("--preset") + 1] = "single_resnet18"
+    with pytest.raises(training.TrainingError, match="preset"):
+        training.main(other)
