@@ -8,7 +8,6 @@ unchanged. Used to show real KITTI frames (3.3:1) as a 16:9 dashcam would see th
 from __future__ import annotations
 
 import argparse
-import tempfile
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
@@ -19,8 +18,8 @@ import numpy as np
 from horizon.data.labels import (
     DatasetError,
     FrameLabel,
+    building_dataset,
     find_sequences,
-    publish_dataset,
     read_labels,
     write_labels,
 )
@@ -80,10 +79,8 @@ def build_cropped(
 ) -> dict[str, int]:
     """Write every sequence of ``src`` centre-cropped to ``aspect`` into ``out`` (atomically)."""
     sequences = find_sequences(src)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp"))
     written: dict[str, int] = {}
-    try:
+    with building_dataset(out) as tmp:
         for folder in sequences:
             labels = read_labels(folder)
             target = tmp / folder.name
@@ -104,12 +101,6 @@ def build_cropped(
                 new_labels.append(crop_label(label, box, label.image))
             write_labels(target, new_labels)
             written[folder.name] = len(new_labels)
-        publish_dataset(tmp, out)
-    except BaseException:
-        import shutil
-
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     log(f"wrote {len(written)} sequence(s), {sum(written.values())} frames, cropped to {out}")
     return written
 

@@ -22,8 +22,6 @@ import argparse
 import csv
 import datetime as dt
 import math
-import shutil
-import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from importlib import resources
@@ -33,7 +31,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from horizon.data.labels import DatasetError, FrameLabel, publish_dataset, write_labels
+from horizon.data.labels import DatasetError, FrameLabel, building_dataset, write_labels
 from horizon.geometry import Horizon, Intrinsics, horizon_from_up
 
 FloatArray = npt.NDArray[np.float64]
@@ -372,10 +370,8 @@ def build(
         raise DatasetError(
             f"{raw}: none of the {len(entries)} drives of split {split!r} are present"
         )
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp"))
     written: dict[str, int] = {}
-    try:
+    with building_dataset(out) as tmp:
         calibrations: dict[str, Calibration] = {}
         for entry in present:
             date_dir = _date_dir(raw, entry.date)
@@ -393,10 +389,6 @@ def build(
             if n:
                 written[entry.sequence_name] = n
                 log(f"{entry.sequence_name}: {n} frames ({entry.split})")
-        publish_dataset(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return written
 
 

@@ -18,8 +18,10 @@ holds real image content, e.g. inside rotation borders), and source-specific ext
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import shutil
 import tempfile
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
@@ -205,8 +207,6 @@ def publish_dataset(built: str | os.PathLike[str], target: str | os.PathLike[str
     Two renames (old out of the way, new in) keep the window in which ``target`` is missing to a
     moment; the old folder is deleted afterwards. ``built`` must be on the same file system.
     """
-    import shutil
-
     new, out = Path(built), Path(target)
     old = None
     if out.exists():
@@ -216,3 +216,22 @@ def publish_dataset(built: str | os.PathLike[str], target: str | os.PathLike[str
     if old is not None:
         shutil.rmtree(old, ignore_errors=True)
     return out
+
+
+@contextlib.contextmanager
+def building_dataset(target: str | os.PathLike[str]) -> Iterator[Path]:
+    """A fresh folder beside ``target`` to write a whole dataset into.
+
+    When the block ends normally the folder replaces ``target`` (:func:`publish_dataset`); when
+    anything is raised (including ``KeyboardInterrupt``) it is deleted and ``target`` is left as it
+    was, so a reader never sees a half-written dataset.
+    """
+    out = Path(target)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp"))
+    try:
+        yield tmp
+        publish_dataset(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise

@@ -17,8 +17,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import shutil
-import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -30,8 +28,8 @@ import numpy.typing as npt
 from horizon.data.labels import (
     DatasetError,
     FrameLabel,
+    building_dataset,
     find_sequences,
-    publish_dataset,
     read_labels,
     write_labels,
 )
@@ -351,11 +349,9 @@ def build_rotated(
     if fill is not None and fill not in FILL_MODES:
         raise RotationError(f"unknown fill mode {fill!r} (expected one of {FILL_MODES})")
     sequences = find_sequences(src)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp"))
     written: dict[str, int] = {}
     tag = "rot" if mode == "sequence" else "mount"
-    try:
+    with building_dataset(out) as tmp:
         for index, folder in enumerate(sequences):
             labels = read_labels(folder)
             for copy in range(copies):
@@ -364,10 +360,6 @@ def build_rotated(
                 written[name] = rotate_sequence(
                     labels, folder, tmp / name, name, rng, MODES[mode], length, fill, f"+{mode}"
                 )
-        publish_dataset(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     log(f"wrote {len(written)} sequence(s), {sum(written.values())} frames ({mode} mode), to {out}")
     return written
 

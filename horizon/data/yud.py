@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import shutil
-import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,7 +21,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from horizon.data.labels import DatasetError, FrameLabel, publish_dataset, write_labels
+from horizon.data.labels import DatasetError, FrameLabel, building_dataset, write_labels
 from horizon.geometry import Intrinsics, horizon_from_up
 
 FloatArray = npt.NDArray[np.float64]
@@ -148,19 +147,13 @@ def build(
     intrinsics = camera_intrinsics(root)
     names = split_names(root, split)
     train = set(split_names(root, "train"))
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.tmp"))
-    try:
+    with building_dataset(out) as tmp:
         for name in names:
             label = frame_label(root, name, intrinsics, "train" if name in train else "test")
             folder = tmp / name
             folder.mkdir()
             shutil.copyfile(root / name / label.image, folder / label.image)
             write_labels(folder, [label])
-        publish_dataset(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     log(f"wrote {len(names)} York Urban images ({split}) to {out}")
     return names
 

@@ -6,7 +6,14 @@ from pathlib import Path
 
 import pytest
 
-from horizon.data.labels import DatasetError, FrameLabel, find_sequences, read_labels, write_labels
+from horizon.data.labels import (
+    DatasetError,
+    FrameLabel,
+    building_dataset,
+    find_sequences,
+    read_labels,
+    write_labels,
+)
 from horizon.geometry import Horizon, Intrinsics
 
 
@@ -47,3 +54,22 @@ def test_malformed_line_names_the_file(tmp_path: Path) -> None:
 def test_missing_dataset(tmp_path: Path) -> None:
     with pytest.raises(DatasetError, match="no sequence folders"):
         find_sequences(tmp_path)
+
+
+def test_building_dataset_replaces_the_target_only_when_the_block_succeeds(tmp_path: Path) -> None:
+    out = tmp_path / "nested" / "dataset"
+    with building_dataset(out) as folder:
+        (folder / "first.txt").write_text("1")
+        assert not out.exists()  # nothing is visible before the block ends
+    assert [p.name for p in out.iterdir()] == ["first.txt"]
+
+    with pytest.raises(KeyboardInterrupt), building_dataset(out) as folder:
+        (folder / "second.txt").write_text("2")
+        raise KeyboardInterrupt
+    assert [p.name for p in out.iterdir()] == ["first.txt"]  # the old dataset is intact
+    assert [p.name for p in out.parent.iterdir()] == ["dataset"]  # and no temporary is left
+
+    with building_dataset(out) as folder:
+        (folder / "third.txt").write_text("3")
+    assert [p.name for p in out.iterdir()] == ["third.txt"]
+    assert [p.name for p in out.parent.iterdir()] == ["dataset"]
