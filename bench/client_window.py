@@ -15,7 +15,7 @@ from pathlib import Path
 
 from clients.session import SessionOptions, StreamSession
 from clients.sources import Frame, open_source
-from horizon.demo import ServiceProcess
+from service.process import ServiceProcess
 
 
 def load_frames(source: str, count: int) -> list[Frame]:
@@ -38,7 +38,9 @@ def main() -> None:
     args = parser.parse_args()
     frames = load_frames(args.source, args.frames)
     rows = []
-    with ServiceProcess(args.model, Path("runs/bench_client_window.log"), args.threads) as service:
+    with ServiceProcess(
+        args.model, log_path=Path("runs/bench_client_window.log"), threads=args.threads
+    ) as service:
         StreamSession(SessionOptions(url=service.ws_url, drop_policy="none")).run(frames[:10])
         for window in (int(w) for w in args.windows.split(",")):
             best = None

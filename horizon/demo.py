@@ -19,15 +19,17 @@ No torch is imported: the service runs the ONNX model with onnxruntime.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import shutil
-import signal
-import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
+
+from service.process import ServiceProcess, ServiceStartError
 
 DEFAULT_MODEL = Path("models/default.onnx")
 SYNTH_SEED, SYNTH_INDEX = 2026, 6  # a rural drive at 25 fps with roll -3..1 deg, pitch -6..1 deg
@@ -123,77 +125,20 @@ def kitti_sequence(shared: Path, cache: Path) -> Path | None:
 
 
 # -- the service ----------------------------------------------------------------------------------
-class ServiceProcess:
-    """``horizon serve`` on a free loopback port (a context manager); its log goes to a file."""
-
-    def __init__(self, model: Path, log_path: Path, threads: int = 0) -> None:
-        import socket
-
-        with socket.socket() as sock:
-            sock.bind(("127.0.0.1", 0))
-            self.port = int(sock.getsockname()[1])
-        self.model = model
-        self.log_path = log_path
-        self.threads = threads
-        self.process: subprocess.Popen[bytes] | None = None
-
-    @property
-    def http_url(self) -> str:
-        return f"http://127.0.0.1:{self.port}"
-
-    @property
-    def ws_url(self) -> str:
-        return f"ws://127.0.0.1:{self.port}/v1/stream"
-
-    def __enter__(self) -> ServiceProcess:
-        import httpx
-
-        env = {**os.environ, "HORIZON_LOG_LEVEL": "warning"}
-        if self.threads:
-            env["HORIZON_INTRA_OP_THREADS"] = str(self.threads)
-        command = [sys.executable, "-m", "horizon.cli", "serve", "--model", str(self.model)]
-        command += ["--host", "127.0.0.1", "--port", str(self.port)]
-        self.log_path.parent.mkdir(parents=True, exist_ok=True)
-        with self.log_path.open("wb") as log_file:
-            self.process = subprocess.Popen(command, stdout=log_file, stderr=subprocess.STDOUT)
-        log(
-            f"started `horizon serve --model {self.model} --port {self.port}` (log: {self.log_path})"
-        )
-        deadline = time.monotonic() + 90.0
-        while time.monotonic() < deadline:
-            if self.process.poll() is not None:
-                raise DemoError(
-                    f"the service exited with {self.process.returncode}:\n"
-                    + self.log_path.read_text(errors="replace")[-3000:]
-                )
-            try:
-                if httpx.get(self.http_url + "/readyz", timeout=1.0).status_code == 200:
-                    return self
-            except httpx.HTTPError:
-                pass
-            time.sleep(0.2)
-        self.__exit__()
-        raise DemoError(f"the service did not become ready in 90 s; see {self.log_path}")
-
-    def model_info(self) -> dict[str, Any]:
-        import httpx
-
-        models: list[dict[str, Any]] = httpx.get(self.http_url + "/v1/models", timeout=10).json()[
-            "models"
-        ]
-        return models[0]
-
-    def __exit__(self, *exc: object) -> None:
-        if self.process is None:
-            return
-        self.process.send_signal(signal.SIGTERM)  # graceful: drain streams, then exit
-        try:
-            self.process.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            self.process.kill()
-            self.process.wait()
+@contextlib.contextmanager
+def running_service(model: Path, log_path: Path, threads: int = 0) -> Iterator[ServiceProcess]:
+    """``horizon serve`` on a free loopback port for the demo's clients; stopped (drained) after."""
+    service = ServiceProcess(model, log_path=log_path, threads=threads)
+    try:
+        service.start()
+    except ServiceStartError as exc:
+        raise DemoError(f"{exc}\n(log: {log_path})") from exc
+    log(f"started `horizon serve --model {model} --port {service.port}` (log: {log_path})")
+    try:
+        yield service
+    finally:
+        service.stop()
         log("stopped the service")
-        self.process = None
 
 
 # -- streaming ------------------------------------------------------------------------------------
@@ -321,7 +266,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     folder, clip, fps = render_clip(args.cache, args.seconds, args.seed, args.index)
     labels = folder / "labels.jsonl"
     report: dict[str, Any] = {}
-    with ServiceProcess(model, out / "server.log", args.threads) as service:
+    with running_service(model, out / "server.log", args.threads) as service:
         info = service.model_info()
         mean = training_mean(dict(info.get("metadata", {}).get("training") or {}))
         report["model"] = {

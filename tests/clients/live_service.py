@@ -3,8 +3,8 @@
 * :func:`build_tiny_model`: an ONNX model following :mod:`horizon.model_metadata` built with
   ``onnx.helper`` (no torch). Its offset depends on the image (brighter means lower) and on a
   one-number recurrent state that counts frames, so a resumed stream continues its count.
-* :class:`ServiceProcess`: ``horizon serve`` in a subprocess on a free loopback port, configured
-  through ``HORIZON_*`` variables, waited for on ``/healthz``.
+* :class:`ServiceProcess` (from :mod:`service.process`): ``horizon serve`` in a subprocess on a
+  free loopback port, configured through ``HORIZON_*`` variables, waited for on ``/readyz``.
 * :class:`DroppingProxy`: a TCP proxy that cuts its first connection after a number of bytes from
   the client, to test reconnect and resume against the real service.
 """
@@ -13,24 +13,19 @@ from __future__ import annotations
 
 import contextlib
 import json
-import os
 import socket
-import subprocess
-import sys
-import tempfile
 import threading
-import time
 from pathlib import Path
-from types import TracebackType
 from typing import Any
 
-import httpx
 import onnx
 from onnx import TensorProto, helper
 
 from horizon.model_metadata import METADATA_KEY, ModelMetadata, state_specs
+from service.process import ServiceProcess, free_port
 
-REPO = Path(__file__).resolve().parents[2]
+__all__ = ["DroppingProxy", "ServiceProcess", "build_tiny_model", "free_port", "read_jsonl"]
+
 INPUT_WIDTH, INPUT_HEIGHT = 64, 32
 # Offset per frame of state: a stream's n-th frame is n * STATE_STEP lower than a fresh one.
 STATE_STEP = 0.001
@@ -108,99 +103,6 @@ def scalar(name: str, value: float) -> onnx.TensorProto:
 
 def state_type(name: str) -> onnx.ValueInfoProto:
     return helper.make_tensor_value_info(name, TensorProto.FLOAT, ["N", 1, 1, 1])
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
-class ServiceProcess:
-    """The real service in a subprocess on loopback (a context manager).
-
-    Args:
-        model: the ONNX model file.
-        env: extra ``HORIZON_*`` settings, e.g. ``{"HORIZON_API_KEYS": "k1"}``.
-    """
-
-    def __init__(self, model: Path, env: dict[str, str] | None = None) -> None:
-        self.port = free_port()
-        self.environment = {
-            **os.environ,
-            "HORIZON_MODEL": str(model),
-            "HORIZON_HOST": "127.0.0.1",
-            "HORIZON_PORT": str(self.port),
-            "HORIZON_INTRA_OP_THREADS": "1",
-            "HORIZON_LOG_LEVEL": "warning",
-            **(env or {}),
-        }
-        self.process: subprocess.Popen[bytes] | None = None
-        self._log: tempfile._TemporaryFileWrapper[bytes] | None = None
-
-    @property
-    def http_url(self) -> str:
-        return f"http://127.0.0.1:{self.port}"
-
-    @property
-    def ws_url(self) -> str:
-        return f"ws://127.0.0.1:{self.port}/v1/stream"
-
-    def start(self, timeout_s: float = 60.0) -> ServiceProcess:
-        # The log goes to a file: a pipe nobody reads could fill up and stall the service.
-        self._log = tempfile.NamedTemporaryFile(prefix="horizon-serve-", suffix=".log")  # noqa: SIM115
-        self.process = subprocess.Popen(
-            [sys.executable, "-m", "horizon.cli", "serve"],
-            cwd=REPO,
-            env=self.environment,
-            stdout=self._log,
-            stderr=subprocess.STDOUT,
-        )
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            if self.process.poll() is not None:
-                raise RuntimeError(
-                    f"the service exited with {self.process.returncode}:\n{self.log_text()}"
-                )
-            try:
-                if httpx.get(self.http_url + "/healthz", timeout=1.0).status_code == 200:
-                    return self
-            except httpx.HTTPError:
-                pass
-            time.sleep(0.1)
-        self.stop()
-        raise RuntimeError(f"the service did not answer /healthz within {timeout_s} s")
-
-    def stop(self) -> None:
-        if self.process is None:
-            return
-        self.process.terminate()
-        try:
-            self.process.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            self.process.kill()
-            self.process.wait()
-        self.process = None
-        if self._log is not None:
-            self._log.close()
-            self._log = None
-
-    def log_text(self) -> str:
-        return Path(self._log.name).read_text(errors="replace") if self._log else ""
-
-    def metrics_text(self) -> str:
-        return httpx.get(self.http_url + "/metrics", timeout=5.0).text
-
-    def __enter__(self) -> ServiceProcess:
-        return self.start()
-
-    def __exit__(
-        self,
-        kind: type[BaseException] | None,
-        value: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.stop()
 
 
 class DroppingProxy:
