@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 import pytest
 
-from horizon import evaluation
+from horizon import evaluation, predictors
 from horizon.baselines import TrainingMean
 from horizon.data.datasets import iter_eval_sequences
 from horizon.data.labels import FrameLabel, write_labels
@@ -19,7 +19,7 @@ from horizon.geometry import Intrinsics, Pose, horizon_from_pose
 F, W, H = 80.0, 96, 48
 
 
-class OraclePredictor(evaluation.Predictor):
+class OraclePredictor(predictors.Predictor):
     """Predicts the truth (in the input canvas) of the sequences of ``data``, in order."""
 
     def __init__(
@@ -35,7 +35,7 @@ class OraclePredictor(evaluation.Predictor):
         return np.stack([offsets, slopes], axis=1)
 
 
-class ConstantPredictor(evaluation.Predictor):
+class ConstantPredictor(predictors.Predictor):
     """Predicts the centre, level line of its input canvas for every frame."""
 
     def __init__(self) -> None:
@@ -210,10 +210,10 @@ def test_onnx_and_torch_give_the_same_metrics(pitch_data: Path, tmp_path: Path) 
     checkpoint = save_checkpoint(tmp_path / "m.pt", model)
     onnx_path = export.export_step_onnx(model, tmp_path / "m.onnx")
     torch_doc = evaluation.evaluate_methods(
-        str(pitch_data), evaluation.load_predictor(checkpoint), tmp_path / "t", max_plots=0
+        str(pitch_data), predictors.load_predictor(checkpoint), tmp_path / "t", max_plots=0
     )
     onnx_doc = evaluation.evaluate_methods(
-        str(pitch_data), evaluation.load_predictor(onnx_path), tmp_path / "o", max_plots=0
+        str(pitch_data), predictors.load_predictor(onnx_path), tmp_path / "o", max_plots=0
     )
     for key in ("auc_horizon", "mse", "atv", "auc_pose"):
         assert onnx_doc["methods"]["model"][key] == pytest.approx(
@@ -242,10 +242,10 @@ def test_the_prediction_cache_is_reused_until_the_model_file_changes(
     checkpoint = save_checkpoint(tmp_path / "m.pt", model)
     cache = tmp_path / "cache"
     first = evaluation.evaluate_methods(
-        str(pitch_data), evaluation.load_predictor(checkpoint), tmp_path / "a", cache_dir=cache
+        str(pitch_data), predictors.load_predictor(checkpoint), tmp_path / "a", cache_dir=cache
     )
     assert len(list(cache.glob("*.npz"))) == 1
-    predictor = evaluation.load_predictor(checkpoint)
+    predictor = predictors.load_predictor(checkpoint)
 
     def fail(frames):  # type: ignore[no-untyped-def]
         raise AssertionError("the cached predictions should have been used")
@@ -255,6 +255,6 @@ def test_the_prediction_cache_is_reused_until_the_model_file_changes(
     assert again["methods"]["model"] == first["methods"]["model"]
     save_checkpoint(checkpoint, model)  # a new file: new key, predictions recomputed
     evaluation.evaluate_methods(
-        str(pitch_data), evaluation.load_predictor(checkpoint), tmp_path / "c", cache_dir=cache
+        str(pitch_data), predictors.load_predictor(checkpoint), tmp_path / "c", cache_dir=cache
     )
     assert len(list(cache.glob("*.npz"))) == 2
