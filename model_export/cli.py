@@ -114,6 +114,12 @@ def build_parser() -> argparse.ArgumentParser:
         "the faster one that qualifies (auto)",
     )
     parser.add_argument(
+        "--int8-calibration",
+        choices=("minmax", "percentile", "auto"),
+        default="auto",
+        help="activation ranges from the extremes, the 99.999th percentile, or try both (auto)",
+    )
+    parser.add_argument(
         "--eval-frames",
         help="labelled frame spec to measure int8's AUC change on (default: the calibration spec)",
     )
@@ -170,19 +176,22 @@ def _int8(args: argparse.Namespace, model: Any, report: dict[str, Any]) -> bool:
     evaluation = parse_frame_spec(args.eval_frames or args.calibration, *size, seed=1000)
     int8_path: Path = args.int8_out or args.out.with_name(f"{args.out.stem}_int8.onnx")
     scopes = ["backbone", "all"] if args.int8_scope == "auto" else [args.int8_scope]
+    methods = (
+        ["minmax", "percentile"] if args.int8_calibration == "auto" else [args.int8_calibration]
+    )
+    tries = [(scope, method) for scope in scopes for method in methods]
     threads = args.threads or None
     candidates: dict[str, dict[str, Any]] = {}
-    for scope in scopes:
-        path = (
-            int8_path.with_name(f"{int8_path.stem}.{scope}.onnx") if len(scopes) > 1 else int8_path
-        )
-        info = quantize_int8(args.out, path, calibration, scope=scope)
+    for scope, method in tries:
+        name = f"{scope}+{method}"
+        path = int8_path.with_name(f"{int8_path.stem}.{name}.onnx") if len(tries) > 1 else int8_path
+        info = quantize_int8(args.out, path, calibration, scope=scope, calibration_method=method)
         comparison = compare_precision(args.out, path, evaluation)
         print(
-            f"int8 ({scope}): {info.excluded_nodes} nodes kept fp32, calibrated on "
+            f"int8 ({name}): {info.excluded_nodes} nodes kept fp32, calibrated on "
             f"{info.calibration_frames} frames; {_describe(comparison)}"
         )
-        candidates[scope] = {"path": path, "info": info, "comparison": comparison, "speed": {}}
+        candidates[name] = {"path": path, "info": info, "comparison": comparison, "speed": {}}
     for batch in (1, 8):
         steppers = [OnnxStepper(args.out, batch, threads)]
         steppers += [OnnxStepper(c["path"], batch, threads) for c in candidates.values()]
@@ -208,7 +217,7 @@ def _int8(args: argparse.Namespace, model: Any, report: dict[str, Any]) -> bool:
     qualifies = chosen in qualifying
     report["int8"] = {
         "path": str(int8_path),
-        "chosen_scope": chosen,
+        "chosen": chosen,
         "qualifies": qualifies,
         "candidates": {
             s: {
@@ -237,7 +246,7 @@ def _int8(args: argparse.Namespace, model: Any, report: dict[str, Any]) -> bool:
         print(
             f"int8 qualifies (AUC within {INT8_MAX_AUC_CHANGE} points, mean L_e vs fp32 <= "
             f"{INT8_MAX_MEAN_LE}): {int8_path} "
-            f"({int8_path.stat().st_size / 1e6:.1f} MB), scope {chosen}"
+            f"({int8_path.stat().st_size / 1e6:.1f} MB), {chosen}"
         )
         return True
     reason = (

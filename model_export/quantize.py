@@ -47,6 +47,10 @@ from model_export.onnx_export import (
 )
 
 SCOPES = ("backbone", "all")
+# How activation ranges are taken from the calibration frames: the extremes, or the 99.999th
+# percentile of |activation| (clips rare outliers so the common values get finer steps).
+CALIBRATIONS = ("minmax", "percentile")
+PERCENTILE = 99.999
 
 
 class QuantizationError(RuntimeError):
@@ -58,6 +62,7 @@ class QuantizationInfo:
     """What was quantised and how (recorded in the int8 file's metadata under ``training``)."""
 
     scope: str
+    calibration: str
     calibration_frames: int
     calibration_sources: tuple[str, ...]
     excluded_nodes: int
@@ -65,8 +70,11 @@ class QuantizationInfo:
 
     def to_dict(self) -> dict[str, object]:
         return {
-            "scheme": "static QDQ, uint8 activations (asymmetric), int8 per-channel weights, min/max",
+            "scheme": "static QDQ, uint8 activations (asymmetric), int8 per-channel weights",
             "scope": self.scope,
+            "calibration": (
+                f"percentile {PERCENTILE}" if self.calibration == "percentile" else "min/max"
+            ),
             "calibration_frames": self.calibration_frames,
             "calibration_sources": list(self.calibration_sources),
             "excluded_nodes": self.excluded_nodes,
@@ -139,6 +147,7 @@ def quantize_int8(
     calibration: FrameSet,
     *,
     scope: str = "backbone",
+    calibration_method: str = "minmax",
 ) -> QuantizationInfo:
     """Write a static-QDQ int8 copy of ``fp32_path`` to ``out_path``, calibrated on ``calibration``.
 
@@ -148,12 +157,17 @@ def quantize_int8(
             was quantised under ``training["quantization"]``.
         calibration: frames at the model's input size, in sequences.
         scope: ``"backbone"`` (leave the recurrent part fp32) or ``"all"``.
+        calibration_method: ``"minmax"`` or ``"percentile"`` (see :data:`CALIBRATIONS`).
 
     Raises:
-        QuantizationError: for an unknown scope, no frames, or a failed quantisation.
+        QuantizationError: for an unknown scope or method, no frames, or a failed quantisation.
     """
     if scope not in SCOPES:
         raise QuantizationError(f"unknown quantisation scope {scope!r}; choose one of {SCOPES}")
+    if calibration_method not in CALIBRATIONS:
+        raise QuantizationError(
+            f"unknown calibration {calibration_method!r}; choose one of {CALIBRATIONS}"
+        )
     if len(calibration) == 0:
         raise QuantizationError("no calibration frames")
     source = onnx.load(os.fspath(fp32_path))
@@ -185,8 +199,13 @@ def quantize_int8(
                 activation_type=QuantType.QUInt8,
                 weight_type=QuantType.QInt8,
                 per_channel=True,
-                calibrate_method=CalibrationMethod.MinMax,
+                calibrate_method=(
+                    CalibrationMethod.Percentile
+                    if calibration_method == "percentile"
+                    else CalibrationMethod.MinMax
+                ),
                 nodes_to_exclude=excluded,
+                extra_options={"CalibPercentile": PERCENTILE},
             )
         except Exception as exc:  # onnxruntime raises assorted types
             raise QuantizationError(f"{fp32_path}: static quantisation failed: {exc}") from exc
@@ -194,6 +213,7 @@ def quantize_int8(
     quantized_nodes = sum(1 for n in quantized.graph.node if n.op_type == "DequantizeLinear")
     info = QuantizationInfo(
         scope=scope,
+        calibration=calibration_method,
         calibration_frames=len(calibration),
         calibration_sources=tuple(calibration.sources),
         excluded_nodes=len(excluded),

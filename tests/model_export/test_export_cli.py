@@ -49,7 +49,9 @@ def test_export_verify_int8_triton(
     printed = capsys.readouterr().out
     assert status == 0, printed
     assert "parity PASS: 64 steps" in printed
-    assert "int8 (backbone)" in printed and "int8 (all)" in printed and "on 8 frames" in printed
+    for name in ("backbone+minmax", "backbone+percentile", "all+minmax", "all+percentile"):
+        assert f"int8 ({name})" in printed
+    assert "on 8 frames" in printed
     meta = read_metadata(out)
     assert meta.training["epoch"] == 3 and "optimizer" not in meta.training
     assert meta.training["last_epoch"] == {"e": 2}
@@ -62,8 +64,10 @@ def test_export_verify_int8_triton(
     report = json.loads((tmp_path / "models" / "tiny.export.json").read_text())
     assert report["parity"]["passed"] and report["parity"]["steps"] == 64
     int8_report = report["int8"]
-    assert set(int8_report["candidates"]) == {"backbone", "all"}
-    assert int8_report["chosen_scope"] in ("backbone", "all")
+    assert set(int8_report["candidates"]) == {
+        "backbone+minmax", "backbone+percentile", "all+minmax", "all+percentile"
+    }  # fmt: skip
+    assert int8_report["chosen"] in int8_report["candidates"]
     for candidate in int8_report["candidates"].values():
         assert set(candidate["speed"]) == {"batch1", "batch8"}
     # Only the chosen candidate stays, under the plain name.
@@ -71,8 +75,10 @@ def test_export_verify_int8_triton(
         "tiny.onnx",
         "tiny_int8.onnx",
     ]
-    chosen = int8_report["candidates"][int8_report["chosen_scope"]]
-    assert int8.training["quantization"]["scope"] == int8_report["chosen_scope"]
+    chosen = int8_report["candidates"][int8_report["chosen"]]
+    scope, method = int8_report["chosen"].split("+")
+    assert int8.training["quantization"]["scope"] == scope
+    assert int8.training["quantization"]["calibration"].startswith(method[:3])
     assert int8.metrics["int8_vs_fp32"]["speed"] == chosen["speed"]
 
 

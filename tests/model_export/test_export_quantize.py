@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import onnx
 import pytest
-from onnx import TensorProto, helper
+from onnx import TensorProto, helper, numpy_helper
 
 from model_export.frames import FrameSet, concatenate, synthetic_set
 from model_export.onnx_export import read_metadata
@@ -85,6 +85,37 @@ def test_all_scope_quantises_the_recurrent_part_too(
     assert info.excluded_nodes == 0
     proto = onnx.load(str(tmp_path / "all.onnx"))
     assert any(n.op_type == "QuantizeLinear" for n in proto.graph.node)
+
+
+def test_percentile_calibration_narrows_the_ranges_that_outliers_widen(
+    temporal_onnx: Path, calibration: FrameSet, tmp_path: Path
+) -> None:
+    def scales(path: Path) -> dict[str, float]:
+        proto = onnx.load(str(path))
+        values = {t.name: numpy_helper.to_array(t) for t in proto.graph.initializer}
+        return {
+            n.input[0]: float(values[n.input[1]])
+            for n in proto.graph.node
+            if n.op_type == "QuantizeLinear" and values[n.input[1]].size == 1
+        }
+
+    quantize_int8(temporal_onnx, tmp_path / "mm.onnx", calibration, scope="backbone")
+    info = quantize_int8(
+        temporal_onnx,
+        tmp_path / "pc.onnx",
+        calibration,
+        scope="backbone",
+        calibration_method="percentile",
+    )
+    assert info.to_dict()["calibration"].startswith("percentile")
+    minmax, percentile = scales(tmp_path / "mm.onnx"), scales(tmp_path / "pc.onnx")
+    shared = minmax.keys() & percentile.keys()
+    assert shared
+    # A percentile never widens a range, and on real activations it narrows some.
+    assert all(percentile[k] <= minmax[k] * (1 + 1e-6) for k in shared)
+    assert any(percentile[k] < minmax[k] * 0.999 for k in shared)
+    with pytest.raises(QuantizationError, match="calibration"):
+        quantize_int8(temporal_onnx, tmp_path / "x.onnx", calibration, calibration_method="entropy")
 
 
 def test_wrong_calibration_size_and_scope_are_refused(temporal_onnx: Path, tmp_path: Path) -> None:
