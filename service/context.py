@@ -34,6 +34,7 @@ class ServiceContext:
     decode_pool: ThreadPoolExecutor
     draining: bool = False
     sessions: set[Drainable] = field(default_factory=set)
+    rest_in_flight: int = 0  # REST images being read, decoded or run (the event loop's own count)
 
     @classmethod
     def create(cls, settings: Settings, engine: Engine | None = None) -> ServiceContext:

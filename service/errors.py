@@ -24,17 +24,23 @@ _CODE_BY_STATUS = {
 class ApiError(Exception):
     """An error answered as JSON; ``code`` is the machine-readable reason."""
 
-    def __init__(self, status: int, code: str, message: str) -> None:
+    def __init__(
+        self, status: int, code: str, message: str, headers: dict[str, str] | None = None
+    ) -> None:
         super().__init__(message)
         self.status = status
         self.code = code
         self.message = message
+        self.headers = dict(headers or {})
 
 
-def error_response(status: int, code: str, message: str) -> JSONResponse:
+def error_response(
+    status: int, code: str, message: str, headers: dict[str, str] | None = None
+) -> JSONResponse:
     body = ErrorResponse(error=ErrorDetail(code=code, message=message))
-    headers = {"WWW-Authenticate": "Bearer"} if status == 401 else None
-    return JSONResponse(body.model_dump(), status_code=status, headers=headers)
+    merged = {"WWW-Authenticate": "Bearer"} if status == 401 else {}
+    merged.update(headers or {})
+    return JSONResponse(body.model_dump(), status_code=status, headers=merged or None)
 
 
 def _validation_message(exc: RequestValidationError) -> str:
@@ -51,7 +57,7 @@ def install_error_handlers(app: FastAPI, on_error: object | None = None) -> None
     async def api_error(request: Request, exc: Exception) -> JSONResponse:
         if not isinstance(exc, ApiError):
             raise exc
-        return error_response(exc.status, exc.code, exc.message)
+        return error_response(exc.status, exc.code, exc.message, exc.headers)
 
     async def validation_error(request: Request, exc: Exception) -> JSONResponse:
         message = _validation_message(exc) if isinstance(exc, RequestValidationError) else str(exc)

@@ -60,6 +60,11 @@ class Settings(BaseSettings):
         default=60.0, gt=0.0, description="close a stream silent this long"
     )
     max_streams: int = Field(default=64, ge=1, description="websocket streams connected at once")
+    max_rest_in_flight: int = Field(
+        default=32,
+        ge=1,
+        description="REST images processed at once; more are refused with 503 and Retry-After",
+    )
     max_consecutive_errors: int = Field(
         default=32, ge=1, description="consecutive bad frames/messages before closing with 1008"
     )

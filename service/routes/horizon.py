@@ -13,6 +13,7 @@ from starlette.formparsers import MultiPartException, MultiPartParser
 
 from horizon.geometry import GeometryError, Intrinsics
 from service.auth import key_is_valid, request_key
+from service.context import ServiceContext
 from service.errors import ApiError
 from service.images import BadImage, ImageTooLarge, UnsupportedImage, check_limits, decode_rgb
 from service.protocol import ErrorResponse, HorizonModel, HorizonResponse, pose_model
@@ -117,6 +118,7 @@ def _intrinsics(
             (413, "image too large (bytes or pixels)"),
             (415, "not an image content type or format"),
             (422, "invalid query parameters or form"),
+            (503, "too many images in progress (Retry-After) or shutting down"),
         )
     },
     openapi_extra=_OPENAPI_BODY,
@@ -140,6 +142,26 @@ async def estimate_horizon(
     if context.draining:
         raise ApiError(503, "overloaded", "the server is shutting down")
     intrinsics = _intrinsics(fx, fy, cx, cy)
+    if context.rest_in_flight >= settings.max_rest_in_flight:
+        context.metrics.errors.labels(code="overloaded").inc()
+        raise ApiError(
+            503,
+            "overloaded",
+            f"{context.rest_in_flight} images are in progress (HORIZON_MAX_REST_IN_FLIGHT); "
+            "retry shortly",
+            headers={"Retry-After": "1"},
+        )
+    context.rest_in_flight += 1
+    try:
+        return await _estimate(request, context, intrinsics, started)
+    finally:
+        context.rest_in_flight -= 1
+
+
+async def _estimate(
+    request: Request, context: ServiceContext, intrinsics: Intrinsics | None, started: float
+) -> HorizonResponse:
+    settings = context.settings
     data = await _image_bytes(request, settings.max_message_bytes)
     try:
         header = check_limits(data, settings.max_message_bytes, settings.max_pixels)

@@ -143,3 +143,43 @@ def test_models_health_metrics_docs(client_factory: ClientFactory) -> None:
     spec = client.get("/openapi.json").json()
     body = spec["paths"]["/v1/horizon"]["post"]["requestBody"]["content"]
     assert {"image/*", "multipart/form-data"} <= set(body)
+
+
+def test_rest_refuses_images_beyond_its_in_flight_limit_with_503_and_retry_after(
+    client_factory: ClientFactory, toy_models: dict[str, Path]
+) -> None:
+    import threading
+
+    from service.engine import Engine
+
+    entered, release = threading.Event(), threading.Event()
+
+    class HeldEngine(Engine):
+        def prepare(self, rgb):  # type: ignore[no-untyped-def]
+            entered.set()  # the first image is now in flight, held in the decode pool
+            assert release.wait(30)
+            return super().prepare(rgb)
+
+    client = client_factory(engine=HeldEngine(toy_models["temporal"]), max_rest_in_flight=1)
+    _, encoded = png_frames(2, 320, 180, seed=21)
+    headers = {"Content-Type": "image/png"}
+    answers: list[object] = []
+    first = threading.Thread(
+        target=lambda: answers.append(
+            client.post("/v1/horizon", content=encoded[0], headers=headers)
+        )
+    )
+    first.start()
+    try:
+        assert entered.wait(30)
+        refused = client.post("/v1/horizon", content=encoded[1], headers=headers)
+        _error(refused, 503, "overloaded")
+        assert refused.headers["Retry-After"] == "1"
+    finally:
+        release.set()
+        first.join(30)
+    assert answers and answers[0].status_code == 200  # type: ignore[attr-defined]
+    # The slot is free again once the first answer is out.
+    again = client.post("/v1/horizon", content=encoded[1], headers=headers)
+    assert again.status_code == 200, again.text
+    assert 'code="overloaded"' in client.get("/metrics").text
