@@ -12,6 +12,7 @@ import json
 import mimetypes
 import os
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -30,8 +31,12 @@ def request_horizon(
     api_key: str | None = None,
     intrinsics: tuple[float, float, float, float] | None = None,
     timeout_s: float = 30.0,
+    retries: int = 3,
 ) -> dict[str, Any]:
     """POST one image file to ``{url}/v1/horizon`` and return the decoded answer.
+
+    A 503 (the service is busy: too many images in progress) is retried up to ``retries`` times,
+    after the ``Retry-After`` seconds it asks for (at most 10 s each).
 
     Raises:
         ImageRequestError: on a connection failure or a non-2xx answer (the service's error code
@@ -50,12 +55,16 @@ def request_horizon(
     if intrinsics is not None:
         params = dict(zip(("fx", "fy", "cx", "cy"), (str(v) for v in intrinsics), strict=True))
     endpoint = url.rstrip("/") + "/v1/horizon"
-    try:
-        response = httpx.post(
-            endpoint, content=data, headers=headers, params=params, timeout=timeout_s
-        )
-    except httpx.HTTPError as exc:
-        raise ImageRequestError(f"{endpoint}: {type(exc).__name__}: {exc}") from exc
+    for attempt in range(retries + 1):
+        try:
+            response = httpx.post(
+                endpoint, content=data, headers=headers, params=params, timeout=timeout_s
+            )
+        except httpx.HTTPError as exc:
+            raise ImageRequestError(f"{endpoint}: {type(exc).__name__}: {exc}") from exc
+        if response.status_code != 503 or attempt == retries:
+            break
+        time.sleep(_retry_after_s(response.headers.get("Retry-After")))
     if response.status_code >= 300:
         try:
             error = response.json().get("error", {})
@@ -65,6 +74,13 @@ def request_horizon(
         raise ImageRequestError(f"{endpoint}: HTTP {response.status_code}: {detail}")
     answer: dict[str, Any] = response.json()
     return answer
+
+
+def _retry_after_s(value: str | None) -> float:
+    try:
+        return min(max(float(value or 1.0), 0.0), 10.0)
+    except ValueError:
+        return 1.0
 
 
 def draw(path: str | os.PathLike[str], answer: dict[str, Any], out: str | os.PathLike[str]) -> Path:

@@ -54,3 +54,50 @@ def test_refused_image_names_the_service_error(
 def test_missing_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main([str(tmp_path / "absent.jpg")]) == 1
     assert "absent.jpg" in capsys.readouterr().err
+
+
+def test_a_busy_service_is_retried_after_the_time_it_asks_for(tmp_path: Path) -> None:
+    import http.server
+    import itertools
+    import threading
+    import time
+
+    answered: list[float] = []
+
+    class Busy(http.server.BaseHTTPRequestHandler):
+        def do_POST(self) -> None:
+            self.rfile.read(int(self.headers["Content-Length"]))
+            answered.append(time.monotonic())
+            busy = len(answered) <= 2
+            body = (
+                b'{"error": {"code": "overloaded", "message": "busy"}}'
+                if busy
+                else b'{"image_size": [4, 4], "horizon": {}, "pose": null, "latency_ms": 1}'
+            )
+            self.send_response(503 if busy else 200)
+            if busy:
+                self.send_header("Retry-After", "0.2")
+            self.send_header("Content-Type", "application/json")
+            self.send_header("Content-Length", str(len(body)))
+            self.end_headers()
+            self.wfile.write(body)
+
+        def log_message(self, *args: object) -> None:
+            pass
+
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Busy)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    url = f"http://127.0.0.1:{server.server_address[1]}"
+    image = tmp_path / "frame.png"
+    cv2.imwrite(str(image), synthetic_frame(2))
+    try:
+        assert request_horizon(image, url)["image_size"] == [4, 4]
+        assert len(answered) == 3
+        assert min(b - a for a, b in itertools.pairwise(answered)) >= 0.19
+        answered.clear()
+        with pytest.raises(ImageRequestError, match="HTTP 503: overloaded"):
+            request_horizon(image, url, retries=1)
+        assert len(answered) == 2
+    finally:
+        server.shutdown()
+        server.server_close()
