@@ -51,6 +51,11 @@ SCOPES = ("backbone", "all")
 # percentile of |activation| (clips rare outliers so the common values get finer steps).
 CALIBRATIONS = ("minmax", "percentile")
 PERCENTILE = 99.999
+# onnxruntime's histogram calibrator keeps every activation of every calibration frame in memory
+# (about 60 MB per 448x224 frame for tchl_effnet: 302 frames ran out of 24 GB), so percentile
+# calibration uses an evenly spaced subset of the frames; each still gets the state its sequence
+# produced up to it.
+PERCENTILE_MAX_FRAMES = 96
 
 
 class QuantizationError(RuntimeError):
@@ -85,8 +90,14 @@ class QuantizationInfo:
 class SequenceCalibrationReader(CalibrationDataReader):  # type: ignore[misc]
     """Feeds the quantiser one frame at a time with the state the fp32 graph produced before it."""
 
-    def __init__(self, fp32_path: str | os.PathLike[str], frames: FrameSet) -> None:
-        self._feeds = list(_calibration_feeds(fp32_path, frames))
+    def __init__(
+        self, fp32_path: str | os.PathLike[str], frames: FrameSet, max_feeds: int | None = None
+    ) -> None:
+        feeds = list(_calibration_feeds(fp32_path, frames))
+        if max_feeds is not None and len(feeds) > max_feeds:
+            keep = np.linspace(0, len(feeds) - 1, max_feeds).round().astype(int)
+            feeds = [feeds[i] for i in keep]
+        self._feeds = feeds
         self._next = 0
 
     def __len__(self) -> int:
@@ -188,7 +199,11 @@ def quantize_int8(
         excluded: list[str] = []
         if scope == "backbone":
             excluded = recurrent_nodes(proto.graph, [s.input for s in metadata.states])
-        reader = SequenceCalibrationReader(fp32_path, calibration)
+        reader = SequenceCalibrationReader(
+            fp32_path,
+            calibration,
+            PERCENTILE_MAX_FRAMES if calibration_method == "percentile" else None,
+        )
         raw = Path(work) / "int8.onnx"
         try:
             quantize_static(
@@ -214,7 +229,7 @@ def quantize_int8(
     info = QuantizationInfo(
         scope=scope,
         calibration=calibration_method,
-        calibration_frames=len(calibration),
+        calibration_frames=len(reader),
         calibration_sources=tuple(calibration.sources),
         excluded_nodes=len(excluded),
         quantized_nodes=quantized_nodes,

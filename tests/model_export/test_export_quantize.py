@@ -145,3 +145,23 @@ def test_single_frame_model_quantises_everything(single_onnx: Path, tmp_path: Pa
     assert np.isfinite(
         compare_precision(single_onnx, tmp_path / "s.onnx", synthetic_set(3, 96, 48)).max_le
     )
+
+
+def test_a_capped_calibration_keeps_spread_frames_with_their_own_sequence_state(
+    temporal_onnx: Path, calibration: FrameSet
+) -> None:
+    from model_export.quantize import SequenceCalibrationReader
+
+    full = SequenceCalibrationReader(temporal_onnx, calibration)
+    capped = SequenceCalibrationReader(temporal_onnx, calibration, max_feeds=5)
+    assert (len(full), len(capped)) == (24, 5)
+    everything = [full.get_next() for _ in range(len(full))]
+    kept = [capped.get_next() for _ in range(len(capped))]
+    assert capped.get_next() is None
+    for index, feed in zip([0, 6, 12, 17, 23], kept, strict=True):  # evenly spread, ends kept
+        assert feed is not None and everything[index] is not None
+        for name, value in feed.items():  # the image and the state built up to that frame
+            np.testing.assert_array_equal(value, everything[index][name])
+    states = [[v for k, v in feed.items() if k.startswith("h_in")] for feed in kept if feed]
+    assert any(np.abs(v).max() > 0 for v in states[1])  # frame 6: mid-sequence, state built up
+    assert all(np.abs(v).max() == 0 for v in states[2])  # frame 12 starts the second sequence
