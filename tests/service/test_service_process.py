@@ -9,12 +9,12 @@ import pytest
 
 from service.process import LOOPBACK, ServiceProcess, ServiceStartError
 
-GOLDEN = Path(__file__).resolve().parents[1] / "golden"
 
-
-def test_a_started_service_answers_then_stops_and_frees_its_port(tmp_path: Path) -> None:
+def test_a_started_service_answers_then_stops_and_frees_its_port(
+    toy_models: dict[str, Path], tmp_path: Path
+) -> None:
     log = tmp_path / "serve.log"
-    with ServiceProcess(GOLDEN / "tiny_temporal.onnx", log_path=log, threads=1) as service:
+    with ServiceProcess(toy_models["temporal"], log_path=log, threads=1) as service:
         assert service.model_info()["preset"]
         assert "horizon" in service.metrics_text()
         process = service.process
