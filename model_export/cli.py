@@ -117,7 +117,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--int8-calibration",
         choices=("minmax", "percentile", "auto"),
         default="auto",
-        help="activation ranges from the extremes, the 99.999th percentile, or try both (auto)",
+        help="activation ranges from the extremes, the 0.001-99.999th percentiles, or try both (auto)",
     )
     parser.add_argument(
         "--eval-frames",

@@ -47,8 +47,8 @@ from model_export.onnx_export import (
 )
 
 SCOPES = ("backbone", "all")
-# How activation ranges are taken from the calibration frames: the extremes, or the 99.999th
-# percentile of |activation| (clips rare outliers so the common values get finer steps).
+# How activation ranges are taken from the calibration frames: the extremes, or the 0.001st and
+# 99.999th percentiles (clips rare outliers so the common values get finer steps).
 CALIBRATIONS = ("minmax", "percentile")
 PERCENTILE = 99.999
 # onnxruntime's histogram calibrator keeps every activation of every calibration frame in memory
