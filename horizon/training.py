@@ -253,6 +253,16 @@ class Trainer:
                     f"--init-from {args.init_from} holds preset {self.model.config.name!r}, "
                     f"not --preset {args.preset!r}"
                 )
+            differs = [
+                f"{key}={value!r} (checkpoint: {getattr(self.model.config, key, None)!r})"
+                for key, value in overrides.items()
+                if getattr(self.model.config, key, None) != value
+            ]
+            if differs:
+                raise TrainingError(
+                    f"--model-option cannot change the architecture of --init-from "
+                    f"{args.init_from}: {', '.join(differs)}"
+                )
             self.log(f"weights from {args.init_from} (fresh optimizer, schedule and loss blend)")
         else:
             extra = {}
@@ -348,7 +358,7 @@ class Trainer:
         per_epoch = self.elapsed() / self.epoch
         affordable = int((budget - self.elapsed()) // per_epoch)
         if self.epoch + affordable < self.planned_epochs:
-            planned = max(self.epoch + max(affordable, 0), self.epoch + 1)
+            planned = self.epoch + max(affordable, 1)  # at least one more, to end the cosine
             self.log(
                 f"--fit-minutes {self.args.fit_minutes:g}: {per_epoch:.0f} s per epoch, so "
                 f"{planned} epochs instead of {self.planned_epochs}"

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
@@ -65,13 +65,13 @@ class ParityReport:
     max_abs: dict[str, float]
     per_step: F32
     tolerance: float
-    scales: dict[str, float] = field(default_factory=dict)
-    max_scaled: dict[str, float] = field(default_factory=dict)
+    scales: dict[str, float]
+    max_scaled: dict[str, float]
 
     @property
     def worst(self) -> float:
         """The largest scaled difference: what the verdict is taken on."""
-        return max((self.max_scaled or self.max_abs).values())
+        return max(self.max_scaled.values())
 
     @property
     def worst_abs(self) -> float:
@@ -90,8 +90,8 @@ class ParityReport:
             f"{self.worst_abs:.3g}; worst step {int(np.argmax(self.per_step))}"
         ]
         lines += [
-            f"  {name:<10} abs {value:.3g}  scaled {self.max_scaled.get(name, value):.3g}  "
-            f"(max |value| {self.scales.get(name, float('nan')):.3g})"
+            f"  {name:<10} abs {value:.3g}  scaled {self.max_scaled[name]:.3g}  "
+            f"(max |value| {self.scales[name]:.3g})"
             for name, value in self.max_abs.items()
         ]
         return "\n".join(lines)

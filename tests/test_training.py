@@ -193,3 +193,9 @@ def test_init_from_starts_a_second_stage_from_the_weights_with_a_fresh_schedule(
     other[other.index("--preset") + 1] = "single_resnet18"
     with pytest.raises(training.TrainingError, match="preset"):
         training.main(other)
+    wider = _argv(tiny, tmp_path / "wider", "--init-from", str(first / "last.pt"))
+    wider[wider.index("hidden=8")] = (
+        "hidden=16"  # options may restate the checkpoint, not change it
+    )
+    with pytest.raises(training.TrainingError, match="hidden=16"):
+        training.main(wider)
