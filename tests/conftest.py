@@ -35,3 +35,8 @@ def yud_root() -> Path:
 @pytest.fixture(scope="session")
 def dashcam_clip() -> Path:
     return _require(SHARED_DATA / "dashcam" / "solidWhiteRight.mp4")
+
+
+@pytest.fixture(scope="session")
+def kitti_odometry_root() -> Path:
+    return _require(SHARED_DATA / "kitti_odometry")

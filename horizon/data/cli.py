@@ -1,4 +1,4 @@
-"""``horizon data``: build and inspect datasets (kitti, yud, synth, rotate, crop, preview).
+"""``horizon data``: build and inspect datasets (kitti, kitti-odometry, yud, synth, rotate, crop, preview).
 
 Each subcommand's module is imported only when it runs, and exposes ``configure_parser(parser)`` and
 ``run(args) -> int``.
@@ -16,6 +16,10 @@ from horizon.data.labels import DatasetError
 # subcommand -> (module, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "kitti": ("horizon.data.kitti", "build KITTI Horizon from KITTI raw drives"),
+    "kitti-odometry": (
+        "horizon.data.kitti_odometry",
+        "build horizon sequences from KITTI odometry sequences and their raw OXTS",
+    ),
     "yud": ("horizon.data.yud", "convert the York Urban Database"),
     "synth": ("horizon.data.synth", "render synthetic driving videos with exact labels"),
     "rotate": ("horizon.data.rotation", "make virtually rotated sequences from a dataset"),
@@ -29,7 +33,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not args or args[0] in ("-h", "--help"):
         print("usage: horizon data {" + ",".join(SUBCOMMANDS) + "} [options]\n")
         for name, (_, help_) in SUBCOMMANDS.items():
-            print(f"  {name.ljust(8)} {help_}")
+            print(f"  {name.ljust(15)} {help_}")
         return 0
     name, rest = args[0], args[1:]
     if name not in SUBCOMMANDS:

@@ -249,18 +249,43 @@ class PaperFormat:
         )
 
 
-def drive_frames(drive_dir: Path) -> list[int]:
-    """Frame indices of the camera-2 images present (``image_02/data/NNNNNNNNNN.png``)."""
-    image_dir = drive_dir / "image_02" / "data"
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
+
+
+def frame_images(image_dir: Path, digits: int | None = None) -> dict[int, Path]:
+    """``{frame index: image path}`` of the PNG or JPEG frames in ``image_dir`` (index = file stem).
+
+    Args:
+        image_dir: a camera folder.
+        digits: when given, only stems of exactly this many digits count (raw drives: 10,
+            odometry sequences: 6).
+
+    Raises:
+        DatasetError: when the folder is missing, holds no frames, or holds one frame twice (as
+            PNG and JPEG).
+    """
     if not image_dir.is_dir():
-        raise DatasetError(f"{image_dir}: no camera-2 image folder")
-    frames = []
+        raise DatasetError(f"{image_dir}: no camera image folder")
+    frames: dict[int, Path] = {}
     for path in image_dir.iterdir():
-        if path.suffix.lower() == ".png" and path.stem.isdigit():
-            frames.append(int(path.stem))
+        if path.suffix.lower() not in IMAGE_SUFFIXES or not path.stem.isdigit():
+            continue
+        if digits is not None and len(path.stem) != digits:
+            continue
+        index = int(path.stem)
+        if index in frames:
+            raise DatasetError(
+                f"{image_dir}: frame {index} twice ({frames[index].name}, {path.name})"
+            )
+        frames[index] = path
     if not frames:
-        raise DatasetError(f"{image_dir}: no PNG frames")
-    return sorted(frames)
+        raise DatasetError(f"{image_dir}: no PNG or JPEG frames")
+    return dict(sorted(frames.items()))
+
+
+def drive_frames(drive_dir: Path) -> list[int]:
+    """Frame indices of the camera-2 images present (``image_02/data/NNNNNNNNNN.png`` or ``.jpg``)."""
+    return list(frame_images(drive_dir / "image_02" / "data"))
 
 
 def original_label(
@@ -273,6 +298,76 @@ def original_label(
     return horizon, up
 
 
+@dataclass(frozen=True)
+class SourceFrame:
+    """One frame to write: its image, its OXTS packet and what the label records about it."""
+
+    image: Path
+    oxts: Path
+    timestamp: float | None
+    extra: dict[str, object]
+
+
+def write_sequence(
+    frames: Sequence[SourceFrame],
+    calibration: Calibration,
+    out_dir: Path,
+    sequence: str,
+    fmt: PaperFormat,
+    progress: Callable[[str], None] | None = None,
+) -> int:
+    """Write frames (PNG, 3 channels: grey sources are replicated) and ``labels.jsonl``.
+
+    Returns:
+        The number of frames written.
+
+    Raises:
+        DatasetError: when an image cannot be decoded or written, or an OXTS packet is missing.
+    """
+    intrinsics = Intrinsics.from_matrix(calibration.K)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    labels = []
+    for index, frame in enumerate(frames):
+        image = cv2.imread(str(frame.image), cv2.IMREAD_COLOR)
+        if image is None:
+            raise DatasetError(f"{frame.image}: cannot decode image")
+        height, width = image.shape[:2]
+        roll, pitch, yaw = read_oxts_orientation(frame.oxts)
+        up = up_in_camera(calibration, roll, pitch, yaw)
+        horizon = horizon_from_up(up, intrinsics, width, height)
+        out_image = fmt.transform(np.asarray(image, dtype=np.uint8))
+        name = frame.image.stem + ".png"
+        if not cv2.imwrite(str(out_dir / name), out_image):
+            raise DatasetError(f"{out_dir / name}: cannot write image")
+        labels.append(
+            FrameLabel.from_geometry(
+                name,
+                fmt.horizon(horizon),
+                fmt.intrinsics(intrinsics, width, height),
+                -up,
+                sequence,
+                index,
+                "kitti",
+                timestamp=frame.timestamp,
+                valid=fmt.content_box(width, height),
+                extra=dict(frame.extra),
+            )
+        )
+        if progress is not None and index % 50 == 0:
+            progress(f"{sequence}: frame {index + 1}/{len(frames)}")
+    write_labels(out_dir, labels)
+    return len(labels)
+
+
+def timestamp_of(timestamps: list[float] | None, path: Path, frame: int) -> float | None:
+    """Line ``frame`` of a timestamps file read by :func:`read_timestamps` (None without one)."""
+    if timestamps is None:
+        return None
+    if frame >= len(timestamps):
+        raise DatasetError(f"{path}: has {len(timestamps)} lines, no timestamp for frame {frame}")
+    return timestamps[frame]
+
+
 def build_drive(
     drive_dir: Path,
     calibration: Calibration,
@@ -283,52 +378,23 @@ def build_drive(
     progress: Callable[[str], None] | None = None,
 ) -> int:
     """Write one drive's frames (PNG) and ``labels.jsonl`` into ``out_dir``. Returns the frame count."""
-    frames = drive_frames(drive_dir)
+    images = frame_images(drive_dir / "image_02" / "data")
     if frame_range is not None:
-        frames = [f for f in frames if frame_range[0] <= f < frame_range[1]]
-    if not frames:
+        images = {f: p for f, p in images.items() if frame_range[0] <= f < frame_range[1]}
+    if not images:
         return 0
-    timestamps = read_timestamps(drive_dir / "oxts" / "timestamps.txt")
-    intrinsics = Intrinsics.from_matrix(calibration.K)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    labels = []
-    for index, frame in enumerate(frames):
-        image_path = drive_dir / "image_02" / "data" / f"{frame:010d}.png"
-        image = cv2.imread(str(image_path), cv2.IMREAD_COLOR)
-        if image is None:
-            raise DatasetError(f"{image_path}: cannot decode image")
-        height, width = image.shape[:2]
-        horizon, up = original_label(drive_dir, calibration, frame, (width, height))
-        out_image = fmt.transform(np.asarray(image, dtype=np.uint8))
-        name = f"{frame:010d}.png"
-        if not cv2.imwrite(str(out_dir / name), out_image):
-            raise DatasetError(f"{out_dir / name}: cannot write image")
-        timestamp = None
-        if timestamps is not None:
-            if frame >= len(timestamps):
-                raise DatasetError(
-                    f"{drive_dir / 'oxts' / 'timestamps.txt'}: has {len(timestamps)} lines, "
-                    f"no timestamp for frame {frame}"
-                )
-            timestamp = timestamps[frame]
-        labels.append(
-            FrameLabel.from_geometry(
-                name,
-                fmt.horizon(horizon),
-                fmt.intrinsics(intrinsics, width, height),
-                -up,
-                sequence,
-                index,
-                "kitti",
-                timestamp=timestamp,
-                valid=fmt.content_box(width, height),
-                extra={"kitti_frame": frame, "drive": drive_dir.name},
-            )
+    stamps_path = drive_dir / "oxts" / "timestamps.txt"
+    timestamps = read_timestamps(stamps_path)
+    frames = [
+        SourceFrame(
+            image,
+            drive_dir / "oxts" / "data" / f"{frame:010d}.txt",
+            timestamp_of(timestamps, stamps_path, frame),
+            {"kitti_frame": frame, "drive": drive_dir.name},
         )
-        if progress is not None and index % 50 == 0:
-            progress(f"{sequence}: frame {index + 1}/{len(frames)}")
-    write_labels(out_dir, labels)
-    return len(labels)
+        for frame, image in images.items()
+    ]
+    return write_sequence(frames, calibration, out_dir, sequence, fmt, progress)
 
 
 def _date_dir(raw: Path, date: str) -> Path:
