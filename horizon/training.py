@@ -16,7 +16,8 @@ the arguments, the history) is written atomically at every epoch end, every ``--
 and when stopping early (``--max-minutes``, ``--max-steps``, SIGTERM, Ctrl-C); ``--resume``
 continues from it exactly, mid-epoch included: the clip order is a permutation drawn from
 ``(seed, epoch)`` and the data pipeline's augmentation from ``(seed, epoch, index)``, so a resumed
-run sees the same batches. ``OUT/best.pt`` holds the weights with the best validation AUC.
+run sees the same batches. ``OUT/best.pt`` holds the weights with the best validation score: the
+mean over the ``--val`` specs of each one's AUC (``epochs.csv`` has each in ``val_auc_by_set``).
 Logs: ``OUT/steps.csv`` (per step), ``OUT/epochs.csv`` (per epoch, with data-wait vs compute
 seconds), ``OUT/loss.png`` and ``OUT/train.log``.
 """
@@ -56,6 +57,7 @@ EPOCH_FIELDS = [
     "lr",
     "val_auc",
     "val_mean_error",
+    "val_auc_by_set",
     "data_s",
     "compute_s",
     "data_fraction",
@@ -563,8 +565,10 @@ class Trainer:
         self.epoch += 1
         self.step_in_epoch = 0
         val_auc, val_error = (float("nan"), float("nan"))
+        by_set: dict[str, float] = {}
         if args.val:
-            val_auc, val_error = self.validate()
+            by_set, val_error = self.validate()
+            val_auc = float(np.mean(list(by_set.values()))) if by_set else float("nan")
         samples = len(losses) * args.batch_sequences
         row = {
             "epoch": self.epoch,
@@ -573,6 +577,7 @@ class Trainer:
             "lr": self.schedule(max(0, self.global_step - 1)),
             "val_auc": val_auc,
             "val_mean_error": val_error,
+            "val_auc_by_set": json.dumps({k: round(v, 5) for k, v in by_set.items()}),
             "data_s": round(data_s, 2),
             "compute_s": round(compute_s, 2),
             "data_fraction": round(data_s / max(data_s + compute_s, 1e-9), 4),
@@ -595,17 +600,23 @@ class Trainer:
             f"data wait {100 * row['data_fraction']:.1f}% of the loop"
         )
 
-    def validate(self) -> tuple[float, float]:
-        """AUC and mean ``L_e`` over the validation sequences, each whole, state carried."""
+    def validate(self) -> tuple[dict[str, float], float]:
+        """Validation AUC per ``--val`` spec and the mean ``L_e`` over all of them.
+
+        Every sequence runs whole, its state carried. The selection score (``val_auc``, which picks
+        ``best.pt``) is the mean of the per-spec AUCs, so a small real set weighs as much as a large
+        synthetic one.
+        """
         from horizon.data.datasets import iter_eval_sequences
         from horizon.geometry import Horizon, max_horizon_error
         from horizon.metrics import horizon_auc
 
         config = self.model.config
         self.model.eval()
-        errors: list[float] = []
+        errors: dict[str, list[float]] = {}
         with torch.inference_mode():
             for spec in self.args.val:
+                spec_errors = errors.setdefault(spec, [])
                 for count, item in enumerate(
                     iter_eval_sequences(
                         spec, config.input_width, config.input_height, config.fit, 127
@@ -623,12 +634,14 @@ class Trainer:
                         estimate = fit.inverse(
                             Horizon.from_normalized(o, s, config.input_width, config.input_height)
                         )
-                        errors.append(max_horizon_error(estimate, label.horizon))
+                        spec_errors.append(max_horizon_error(estimate, label.horizon))
         self.model.train()
         set_batchnorm_mode(self.model, self.args.bn)
-        if not errors:
-            return float("nan"), float("nan")
-        return horizon_auc(errors), float(np.mean(errors))
+        everything = [e for values in errors.values() for e in values]
+        if not everything:
+            return {}, float("nan")
+        by_set = {spec: horizon_auc(values) for spec, values in errors.items() if values}
+        return by_set, float(np.mean(everything))
 
     def _plot(self) -> None:
         from horizon.plots import plot_loss_curve

@@ -1,0 +1,29 @@
+#!/bin/bash
+# Issue 15's training campaign (split and selection rule: docs/results/campaign.md). Re-run with the
+# same arguments to resume a run (--resume). Usage: train_campaign.sh RUN [extra horizon-train args]
+#   RUN: default_a (freeze stem + blocks 0-2), default_b (freeze stem + blocks 0-10), twin (single_effnet)
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+K=data_cache/kitti/original O=data_cache/odometry/original
+MIX="data_cache/synth_train:0.15 \
+ $K/2011_09_26_drive_0009:0.03 $K/2011_09_26_drive_0013:0.04 $O/odometry_06_image_0:0.03 \
+ rotate:$K/2011_09_26_drive_0009:0.11 rotate:${K}_16x9/2011_09_26_drive_0009:0.05 \
+ rotate:$K/2011_09_26_drive_0013:0.15 rotate:${K}_16x9/2011_09_26_drive_0013:0.07 \
+ rotate:$O/odometry_06_image_0:0.11 rotate:${O}_16x9/odometry_06_image_0:0.05 \
+ rotate:data_cache/yud/train:0.21"
+VAL="data_cache/odometry/paper/odometry_04_image_2 data_cache/odometry04_remount_paper data_cache/synth_val"
+stem="backbone._conv_stem backbone._bn0"
+blocks() { for i in $(seq 0 "$1"); do printf ' backbone._blocks.%d.' "$i"; done; }
+COMMON="--data $MIX --val $VAL --batch-sequences 2 --clip-length 8 --clips-per-epoch 160 \
+ --workers 1 --threads 1 --preload --cache-mb 1500 --bn freeze --clip-grad 5 \
+ --optimizer adamw --lr 0.0005 --weight-decay 0.01 --warmup-steps 50 --seed 3 --quiet --resume"
+run=$1; shift
+case $run in
+  default_a) args="--preset tchl_effnet --freeze-prefix $stem $(blocks 2)";;
+  default_b) args="--preset tchl_effnet --freeze-prefix $stem $(blocks 10)";;
+  twin_a) args="--preset single_effnet --freeze-prefix $stem $(blocks 2)";;
+  twin_b) args="--preset single_effnet --freeze-prefix $stem $(blocks 10)";;
+  *) echo "unknown run $run" >&2; exit 2;;
+esac
+# shellcheck disable=SC2086
+exec .venv/bin/horizon train $args $COMMON --out runs/campaign/$run "$@"
