@@ -39,7 +39,10 @@ class ServiceContext:
     @classmethod
     def create(cls, settings: Settings, engine: Engine | None = None) -> ServiceContext:
         engine = engine or Engine(
-            settings.model, settings.intra_op_threads, settings.inter_op_threads
+            settings.model,
+            settings.intra_op_threads,
+            settings.inter_op_threads,
+            settings.intra_op_spinning,
         )
         metrics = ServiceMetrics()
         scheduler = InferenceScheduler(

@@ -21,7 +21,6 @@ import numpy.typing as npt
 import onnxruntime as ort
 
 from horizon.geometry import ImageFit
-from horizon.imaging import apply_fit
 from horizon.model_metadata import (
     IMAGE_INPUT,
     METADATA_KEY,
@@ -30,6 +29,10 @@ from horizon.model_metadata import (
     MetadataError,
     ModelMetadata,
 )
+from service.framing import PreparedFrame, prepare_encoded, prepare_rgb
+from service.images import ImageHeader
+
+__all__ = ["Engine", "ModelError", "PreparedFrame", "RecurrentState", "StepResult", "UInt8Image"]
 
 UInt8Image = npt.NDArray[np.uint8]
 Float32Array = npt.NDArray[np.float32]
@@ -38,22 +41,6 @@ RecurrentState = tuple[Float32Array, ...]
 
 class ModelError(RuntimeError):
     """The model file is missing, unreadable, or does not follow the ONNX contract."""
-
-
-@dataclass(frozen=True)
-class PreparedFrame:
-    """A decoded frame fitted to the model input.
-
-    Attributes:
-        image: ``(input_height, input_width, 3)`` uint8 RGB, what the model sees.
-        fit: how the sent image maps into ``image`` (see :class:`horizon.geometry.ImageFit`).
-        width, height: size of the image that was sent, pixels.
-    """
-
-    image: UInt8Image
-    fit: ImageFit
-    width: int
-    height: int
 
 
 @dataclass(frozen=True)
@@ -78,12 +65,20 @@ class Engine:
         path: the ``.onnx`` file.
         intra_op_threads: onnxruntime intra-op threads (0: its default).
         inter_op_threads: onnxruntime inter-op threads (0: its default).
+        intra_op_spinning: let idle intra-op threads spin-wait for the next call (onnxruntime's
+            default); False makes them sleep, which frees the cores for other work.
 
     Raises:
         ModelError: the file is missing or its inputs, outputs or metadata break the contract.
     """
 
-    def __init__(self, path: Path, intra_op_threads: int = 0, inter_op_threads: int = 1) -> None:
+    def __init__(
+        self,
+        path: Path,
+        intra_op_threads: int = 0,
+        inter_op_threads: int = 1,
+        intra_op_spinning: bool = True,
+    ) -> None:
         self.path = Path(path)
         if not self.path.is_file():
             raise ModelError(
@@ -95,6 +90,9 @@ class Engine:
         options.inter_op_num_threads = inter_op_threads
         options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
         options.log_severity_level = 3
+        options.add_session_config_entry(
+            "session.intra_op.allow_spinning", "1" if intra_op_spinning else "0"
+        )
         try:
             self.session = ort.InferenceSession(
                 str(self.path), sess_options=options, providers=["CPUExecutionProvider"]
@@ -174,12 +172,21 @@ class Engine:
         meta = self.metadata
         return ImageFit.create(meta.fit, width, height, meta.input_width, meta.input_height)
 
-    def prepare(self, rgb: UInt8Image) -> PreparedFrame:
-        """Fit a decoded RGB ``(H, W, 3)`` frame to the model input (pure numpy/OpenCV)."""
+    def prepare(self, rgb: UInt8Image, reduce: bool = True) -> PreparedFrame:
+        """Fit a decoded RGB ``(H, W, 3)`` frame to the model input (see :mod:`service.framing`)."""
         height, width = rgb.shape[:2]
-        fit = self.fit_for(width, height)
-        fitted = apply_fit(rgb, fit, pad_value=self.metadata.pad_value)
-        return PreparedFrame(np.ascontiguousarray(fitted), fit, width, height)
+        return prepare_rgb(rgb, self.fit_for(width, height), self.metadata.pad_value, reduce)
+
+    def prepare_encoded(
+        self, data: bytes, header: ImageHeader, reduce: bool = True
+    ) -> PreparedFrame:
+        """Decode an encoded frame (at reduced scale where the fit shrinks it) and fit it.
+
+        Raises:
+            BadImage: the bytes do not decode, or decode to another size than the header's.
+        """
+        fit = self.fit_for(header.width, header.height)
+        return prepare_encoded(data, header, fit, self.metadata.pad_value, reduce)
 
     def run(
         self, images: Sequence[UInt8Image], states: Sequence[RecurrentState]

@@ -168,21 +168,49 @@ def check_limits(data: bytes, max_bytes: int, max_pixels: int) -> ImageHeader:
     return header
 
 
-def decode_rgb(data: bytes, header: ImageHeader) -> UInt8Image:
-    """Decode to an RGB ``(H, W, 3)`` uint8 array; call only after :func:`check_limits`.
+_REDUCED_JPEG_FLAGS = {
+    2: cv2.IMREAD_REDUCED_COLOR_2,
+    4: cv2.IMREAD_REDUCED_COLOR_4,
+    8: cv2.IMREAD_REDUCED_COLOR_8,
+}
+
+
+def decode_bgr(data: bytes, header: ImageHeader, reduction: int = 1) -> UInt8Image:
+    """Decode to a BGR ``(H, W, 3)`` uint8 array; call only after :func:`check_limits`.
+
+    Args:
+        data: the encoded image.
+        header: what :func:`check_limits` read from it.
+        reduction: 2, 4 or 8 decodes a JPEG at that fraction of its size with libjpeg's DCT scaling
+            (``ceil(W / k) x ceil(H / k)``, see :mod:`service.framing`); other formats ignore it.
 
     Raises:
         BadImage: OpenCV cannot decode the bytes, or the result disagrees with the header.
     """
+    flag = cv2.IMREAD_COLOR
+    width, height = header.width, header.height
+    if reduction > 1 and header.format == "jpeg":
+        flag = _REDUCED_JPEG_FLAGS[reduction]
+        width, height = -(-width // reduction), -(-height // reduction)
     buffer = np.frombuffer(data, dtype=np.uint8)
-    bgr = cv2.imdecode(buffer, cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION)
+    bgr = cv2.imdecode(buffer, flag | cv2.IMREAD_IGNORE_ORIENTATION)
     if bgr is None:
         raise BadImage(f"OpenCV could not decode this {header.format} image ({len(data)} bytes)")
-    height, width = bgr.shape[:2]
-    if (width, height) != (header.width, header.height):
+    got_height, got_width = bgr.shape[:2]
+    if (got_width, got_height) != (width, height):
+        scale = f" at 1/{reduction}" if flag != cv2.IMREAD_COLOR else ""
         raise BadImage(
             f"{header.format} header says {header.width}x{header.height} "
-            f"but the image decodes to {width}x{height}"
+            f"but the image decodes{scale} to {got_width}x{got_height}"
         )
-    rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+    return np.asarray(bgr, dtype=np.uint8)
+
+
+def decode_rgb(data: bytes, header: ImageHeader) -> UInt8Image:
+    """Decode to an RGB ``(H, W, 3)`` uint8 array at full size; call only after :func:`check_limits`.
+
+    Raises:
+        BadImage: OpenCV cannot decode the bytes, or the result disagrees with the header.
+    """
+    rgb = cv2.cvtColor(decode_bgr(data, header), cv2.COLOR_BGR2RGB)
     return np.asarray(rgb, dtype=np.uint8)

@@ -27,7 +27,7 @@ from starlette.websockets import WebSocket, WebSocketState
 from horizon.geometry import GeometryError
 from service.auth import key_is_valid, request_key
 from service.context import ServiceContext
-from service.images import ImageError, ImageTooLarge, check_limits, decode_rgb
+from service.images import ImageError, ImageTooLarge, check_limits
 from service.logs import log_event
 from service.pipeline import Control, FramePipeline, Outcome, QueuedFrame, QueueFull
 from service.protocol import (
@@ -373,9 +373,11 @@ class StreamSession:
         if item.decoded is None and item.error is None and item.header is not None:
             loop = asyncio.get_running_loop()
             engine, header, data = self.context.engine, item.header, item.data
+            reduce = self.settings.decode_reduced
             item.decoded = asyncio.ensure_future(
                 loop.run_in_executor(
-                    self.context.decode_pool, lambda: engine.prepare(decode_rgb(data, header))
+                    self.context.decode_pool,
+                    lambda: engine.prepare_encoded(data, header, reduce),
                 )
             )
 
@@ -458,8 +460,10 @@ class StreamSession:
             await self._error(item.error.code, str(item.error), item.frame)
             return
         self._start_decode(item)
+        # Decode the next frame meanwhile only when it cannot be dropped: under ``latest`` a
+        # waiting frame is the one a newer frame replaces, and its decoding would be wasted.
         nxt = self.pipeline.next_waiting_frame()
-        if nxt is not None:
+        if nxt is not None and stream.drop_policy == "none":
             self._start_decode(nxt)
         if item.decoded is None:
             raise RuntimeError(f"frame {item.frame} has no decode task")

@@ -30,7 +30,17 @@ class Settings(BaseSettings):
         description="onnxruntime intra-op threads (0: onnxruntime's default, all cores)",
     )
     inter_op_threads: int = Field(default=1, ge=0, description="onnxruntime inter-op threads")
+    intra_op_spinning: bool = Field(
+        default=True,
+        description="onnxruntime's intra-op threads spin between calls (false: they sleep, "
+        "leaving the cores to decoding and other processes)",
+    )
     decode_threads: int = Field(default=2, ge=1, description="threads decoding and fitting images")
+    decode_reduced: bool = Field(
+        default=True,
+        description="decode JPEGs at 1/2, 1/4 or 1/8 scale when the fit shrinks them that much, "
+        "then resample once (false: full decode and the training pipeline's exact pixels)",
+    )
 
     # -- micro-batching (cross-stream; see bench/service.py for the default) ----------------------
     micro_batching: bool = Field(

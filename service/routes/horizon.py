@@ -15,7 +15,7 @@ from horizon.geometry import GeometryError, Intrinsics
 from service.auth import key_is_valid, request_key
 from service.context import ServiceContext
 from service.errors import ApiError
-from service.images import BadImage, ImageTooLarge, UnsupportedImage, check_limits, decode_rgb
+from service.images import BadImage, ImageTooLarge, UnsupportedImage, check_limits
 from service.protocol import ErrorResponse, HorizonModel, HorizonResponse, pose_model
 from service.routes import Context
 from service.stream import StreamState
@@ -178,7 +178,8 @@ async def _estimate(
     loop = asyncio.get_running_loop()
     try:
         prepared = await loop.run_in_executor(
-            context.decode_pool, lambda: engine.prepare(decode_rgb(data, header))
+            context.decode_pool,
+            lambda: engine.prepare_encoded(data, header, settings.decode_reduced),
         )
     except BadImage as exc:
         context.metrics.errors.labels(code="bad_image").inc()

@@ -20,14 +20,19 @@ import pytest
 import service_models
 
 from horizon.geometry import Horizon, ImageFit
-from horizon.imaging import apply_fit
 from horizon.model_metadata import METADATA_KEY, ModelMetadata
 from service.engine import Engine, StepResult, UInt8Image
+from service.framing import fit_pixels
 from service.settings import Settings
 
 
 class Reference:
-    """The model stepped by hand with onnxruntime, state fed back (independent of ``service``)."""
+    """The model stepped by hand with onnxruntime, state fed back.
+
+    Independent of the service's streams, batching and line mapping; the fitted pixels come from
+    :func:`service.framing.fit_pixels` (the service's single-resample fit of a decoded frame, whose
+    own tests compare it with :func:`horizon.imaging.apply_fit` and check its geometry).
+    """
 
     def __init__(self, path: Path) -> None:
         self.session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
@@ -42,7 +47,7 @@ class Reference:
         height, width = rgb.shape[:2]
         meta = self.meta
         fit = ImageFit.create(meta.fit, width, height, meta.input_width, meta.input_height)
-        feeds: dict[str, Any] = {"image": apply_fit(rgb, fit, meta.pad_value)[None]}
+        feeds: dict[str, Any] = {"image": fit_pixels(rgb, fit, meta.pad_value)[None]}
         for spec, value in zip(meta.states, self.state, strict=True):
             feeds[spec.input] = value
         names = ["omega", "theta", *(s.output for s in meta.states)]

@@ -155,10 +155,10 @@ def test_rest_refuses_images_beyond_its_in_flight_limit_with_503_and_retry_after
     entered, release = threading.Event(), threading.Event()
 
     class HeldEngine(Engine):
-        def prepare(self, rgb):  # type: ignore[no-untyped-def]
+        def prepare_encoded(self, data, header, reduce=True):  # type: ignore[no-untyped-def]
             entered.set()  # the first image is now in flight, held in the decode pool
             assert release.wait(30)
-            return super().prepare(rgb)
+            return super().prepare_encoded(data, header, reduce)
 
     client = client_factory(engine=HeldEngine(toy_models["temporal"]), max_rest_in_flight=1)
     _, encoded = png_frames(2, 320, 180, seed=21)

@@ -1,0 +1,456 @@
+"""Fleet load: N websocket streams x R Hz, open loop, against a real ``horizon serve``.
+
+Usage (from the repository root; each case takes ``--seconds`` plus a few seconds)::
+
+    .venv/bin/python bench/load.py --model models/default.onnx --streams 1 4 8 16 --rate 10 \\
+        --seconds 20 --json runs/load/fp32.json --png runs/load/fp32.png
+    .venv/bin/python bench/load.py --url ws://HOST:PORT/v1/stream ...   (a server already running)
+
+Each stream sends frame k at ``t0 + phase + k / R`` whatever the answers (open loop, like a
+dashcam), with ``drop_policy`` ``latest`` by default; it counts every frame's one answer
+(``horizon``, ``dropped`` or ``error``) and the latency from just before the send to the answer.
+Frames: the KITTI raw drive 0005 frames (1242x375) under ``../shared/data`` re-encoded as JPEG
+(quality 90), or synthetic sky/road frames of the same size when that folder is absent.
+
+Per case it reports answered/dropped/error counts, latency p50/p95/p99, the server's CPU seconds
+per answered frame (``/proc/PID/stat`` of the server it started, or ``--pid``), the server's RSS
+over time, the client's own CPU, and the load average. In the same run, before and after the
+cases, it times the engine alone (:class:`service.engine.Engine`, the server's thread settings, in
+this process while the server is idle) at batch 1, 2, 4 and 8 and keeps the best frames/s, so every
+throughput is also a ratio to the engine measured beside it on the same loaded machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import os
+import platform
+import random
+import statistics
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+REPO = Path(__file__).resolve().parents[1]
+# Run as a script, this file's folder comes first on sys.path; the checkout must be importable.
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+
+from service.engine import Engine  # noqa: E402
+from service.process import ServiceProcess  # noqa: E402
+
+KITTI_FRAMES = (
+    REPO.parent / "shared/data/kitti_raw/2011_09_26/2011_09_26_drive_0005_sync/image_02/data"
+)
+CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
+
+
+# -- frames ------------------------------------------------------------------------------------------
+def synthetic_frames(count: int, width: int = 1242, height: int = 375) -> list[np.ndarray]:
+    """Sky/road frames with texture and a tilting horizon (BGR), the size of KITTI's."""
+    rng = np.random.default_rng(0)
+    ys, xs = np.mgrid[0:height, 0:width].astype(np.float32)
+    frames = []
+    for index in range(count):
+        tilt = 0.05 * np.sin(index / 7.0)
+        split = height * (0.45 + 0.03 * np.cos(index / 5.0)) + tilt * (xs - width / 2)
+        sky = np.stack([230 - 0.2 * ys, 190 - 0.1 * ys, 140 + 0 * ys], axis=-1)
+        road = np.stack([80 + 0.1 * ys, 85 + 0.1 * ys, 90 + 0.1 * ys], axis=-1)
+        image = np.where((ys < split)[..., None], sky, road)
+        image += rng.normal(0, 12, image.shape)
+        frames.append(np.clip(image, 0, 255).astype(np.uint8))
+    return frames
+
+
+def load_frames(count: int, quality: int) -> tuple[list[bytes], str]:
+    """JPEG-encoded frames and where they came from."""
+    paths = sorted(KITTI_FRAMES.glob("*.png"))[:count] if KITTI_FRAMES.is_dir() else []
+    if paths:
+        images = [cv2.imread(str(p), cv2.IMREAD_COLOR) for p in paths]
+        source = f"KITTI raw 2011_09_26 drive 0005 image_02, {len(images)} frames"
+    else:
+        images = synthetic_frames(count)
+        source = f"synthetic sky/road, {len(images)} frames ({KITTI_FRAMES} absent)"
+    encoded = []
+    for image in images:
+        ok, buffer = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, quality])
+        if not ok:
+            raise RuntimeError("JPEG encoding failed")
+        encoded.append(buffer.tobytes())
+    height, width = images[0].shape[:2]
+    mean_kib = statistics.mean(len(e) for e in encoded) / 1024
+    return encoded, f"{source}, {width}x{height} JPEG q{quality}, mean {mean_kib:.0f} KiB"
+
+
+# -- the engine alone --------------------------------------------------------------------------------
+def engine_best(
+    model: Path, threads: int, batches: tuple[int, ...] = (1, 2, 4, 8), seconds: float = 1.5
+) -> dict[str, Any]:
+    """Frames/s of :class:`Engine` alone at each batch size (best call of each; best batch wins)."""
+    engine = Engine(model, intra_op_threads=threads)
+    meta = engine.metadata
+    rng = np.random.default_rng(1)
+    image = rng.integers(0, 256, (meta.input_height, meta.input_width, 3), dtype=np.uint8)
+    per_batch: dict[str, dict[str, float]] = {}
+    for batch in batches:
+        states = [engine.zero_state() for _ in range(batch)]
+        images = [image] * batch
+        engine.run(images, states)  # warm up
+        times: list[float] = []
+        deadline = time.perf_counter() + seconds
+        while time.perf_counter() < deadline or len(times) < 5:
+            start = time.perf_counter()
+            results = engine.run(images, states)
+            times.append(time.perf_counter() - start)
+            states = [r.state for r in results]
+        best, median = min(times), statistics.median(times)
+        per_batch[str(batch)] = {
+            "ms_per_call_best": best * 1e3,
+            "ms_per_frame_best": best * 1e3 / batch,
+            "ms_per_frame_median": median * 1e3 / batch,
+            "fps_best": batch / best,
+            "fps_median": batch / median,
+        }
+    best_batch = max(per_batch, key=lambda b: per_batch[b]["fps_best"])
+    return {
+        "per_batch": per_batch,
+        "best_batch": int(best_batch),
+        "best_fps": per_batch[best_batch]["fps_best"],
+        "batch1_ms": per_batch["1"]["ms_per_frame_best"],
+    }
+
+
+# -- the server process ------------------------------------------------------------------------------
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU seconds of a process (all its threads)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / CLOCK_TICKS
+
+
+def rss_mib(pid: int) -> float:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+# -- one case ----------------------------------------------------------------------------------------
+@dataclass
+class StreamLog:
+    sent_at: dict[int, float] = field(default_factory=dict)
+    latencies_ms: list[float] = field(default_factory=list)
+    answer_times: list[float] = field(default_factory=list)  # seconds since the case started
+    answered: int = 0
+    dropped: int = 0
+    errors: int = 0
+    error_codes: dict[str, int] = field(default_factory=dict)
+    closed_with: int | None = None
+
+
+async def run_stream(
+    url: str,
+    frames: list[bytes],
+    rate_hz: float,
+    seconds: float,
+    start_at: float,
+    case_start: float,
+    drop_policy: str,
+    log: StreamLog,
+) -> None:
+    from websockets.asyncio.client import connect
+    from websockets.exceptions import ConnectionClosed
+
+    async with connect(url, max_size=None, compression=None, open_timeout=30) as ws:
+        await ws.send(json.dumps({"type": "start", "drop_policy": drop_policy}))
+        started = json.loads(await ws.recv())
+        if started.get("type") != "started":
+            raise RuntimeError(f"stream refused: {started}")
+        count = int(seconds * rate_hz)
+        done = asyncio.Event()
+
+        async def reader() -> None:
+            try:
+                async for text in ws:
+                    now = time.perf_counter()
+                    message = json.loads(text)
+                    kind = message.get("type")
+                    frame = message.get("frame")
+                    if kind == "stopped":
+                        break
+                    if frame is None:
+                        continue
+                    sent = log.sent_at.pop(frame, None)
+                    if kind == "horizon":
+                        log.answered += 1
+                        if sent is not None:
+                            log.latencies_ms.append((now - sent) * 1e3)
+                            log.answer_times.append(now - case_start)
+                    elif kind == "dropped":
+                        log.dropped += 1
+                    elif kind == "error":
+                        log.errors += 1
+                        code = str(message.get("code"))
+                        log.error_codes[code] = log.error_codes.get(code, 0) + 1
+            except ConnectionClosed as closed:
+                log.closed_with = closed.rcvd.code if closed.rcvd else None
+            finally:
+                done.set()
+
+        reading = asyncio.create_task(reader())
+        loop = asyncio.get_running_loop()
+        for index in range(count):
+            delay = start_at + index / rate_hz - time.perf_counter()
+            if delay > 0:
+                await asyncio.sleep(delay)
+            log.sent_at[index] = time.perf_counter()
+            await ws.send(frames[index % len(frames)])
+        await ws.send(json.dumps({"type": "stop"}))
+        try:
+            await asyncio.wait_for(done.wait(), timeout=30)
+        except TimeoutError:
+            reading.cancel()
+        del loop
+
+
+def percentiles(values: list[float]) -> dict[str, float | None]:
+    if not values:
+        return {"p50": None, "p95": None, "p99": None, "max": None}
+    q = np.percentile(values, [50, 95, 99])
+    return {"p50": float(q[0]), "p95": float(q[1]), "p99": float(q[2]), "max": float(max(values))}
+
+
+async def run_case(
+    url: str,
+    frames: list[bytes],
+    streams: int,
+    rate_hz: float,
+    seconds: float,
+    drop_policy: str,
+    pid: int | None,
+) -> dict[str, Any]:
+    logs = [StreamLog() for _ in range(streams)]
+    rss: list[tuple[float, float]] = []
+    case_start = time.perf_counter()
+    rng = random.Random(streams)
+    # Streams start spread over one frame interval, as independent cameras would.
+    starts = [case_start + 1.0 + rng.random() / rate_hz for _ in range(streams)]
+    load_before = os.getloadavg()
+    server_cpu_before = cpu_seconds(pid) if pid else None
+    client_cpu_before = time.process_time()
+    sampling = True
+
+    async def sample_rss() -> None:
+        while sampling and pid:
+            rss.append((time.perf_counter() - case_start, rss_mib(pid)))
+            await asyncio.sleep(0.5)
+
+    sampler = asyncio.create_task(sample_rss())
+    await asyncio.gather(
+        *(
+            run_stream(url, frames, rate_hz, seconds, start, case_start, drop_policy, log)
+            for start, log in zip(starts, logs, strict=True)
+        )
+    )
+    elapsed = time.perf_counter() - case_start
+    sampling = False
+    await sampler
+    server_cpu = cpu_seconds(pid) - server_cpu_before if pid and server_cpu_before else None
+    client_cpu = time.process_time() - client_cpu_before
+    latencies = [v for log in logs for v in log.latencies_ms]
+    answered = sum(log.answered for log in logs)
+    dropped = sum(log.dropped for log in logs)
+    errors = sum(log.errors for log in logs)
+    sent = streams * int(seconds * rate_hz)
+    codes: dict[str, int] = {}
+    for log in logs:
+        for code, n in log.error_codes.items():
+            codes[code] = codes.get(code, 0) + n
+    answer_times = sorted(t for log in logs for t in log.answer_times)
+    # Throughput over the sending window (answers between the first second and the last send).
+    window = [t for t in answer_times if 1.0 + 1.0 <= t <= 1.0 + seconds]
+    fps = len(window) / max(seconds - 1.0, 1e-9) if window else 0.0
+    return {
+        "streams": streams,
+        "rate_hz": rate_hz,
+        "seconds": seconds,
+        "drop_policy": drop_policy,
+        "sent": sent,
+        "answered": answered,
+        "dropped": dropped,
+        "errors": errors,
+        "error_codes": codes,
+        "unanswered": sent - answered - dropped - errors,
+        "dropped_fraction": dropped / sent if sent else 0.0,
+        "answered_fps": fps,
+        "latency_ms": percentiles(latencies),
+        "server_cpu_s_per_answered": server_cpu / answered if server_cpu and answered else None,
+        "server_cpu_cores": server_cpu / elapsed if server_cpu else None,
+        "client_cpu_cores": client_cpu / elapsed,
+        "load_average_before": load_before,
+        "load_average_after": os.getloadavg(),
+        "rss_mib": rss,
+        "latency_series": [
+            (round(t, 3), round(v, 2))
+            for log in logs
+            for t, v in zip(log.answer_times, log.latencies_ms, strict=True)
+        ],
+    }
+
+
+# -- report ------------------------------------------------------------------------------------------
+def table(results: dict[str, Any]) -> str:
+    engine = results["engine"]["best_fps"]
+    rows = [
+        "| streams x Hz | answered frames/s | x engine best | dropped | errors | latency p50 / p95 / "
+        "p99 ms | server CPU ms/frame | server cores | load avg |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for case in results["cases"]:
+        lat = case["latency_ms"]
+        cpu = case["server_cpu_s_per_answered"]
+        lat_text = f"{lat['p50']:.0f} / {lat['p95']:.0f} / {lat['p99']:.0f}" if lat["p50"] else "-"
+        rows.append(
+            f"| {case['streams']} x {case['rate_hz']:g} | {case['answered_fps']:.1f} | "
+            f"{case['answered_fps'] / engine:.2f} | {case['dropped']} of {case['sent']} "
+            f"({100 * case['dropped_fraction']:.1f} %) | {case['errors']} | {lat_text} | "
+            f"{cpu * 1e3:.1f} | {case['server_cpu_cores']:.2f} | "
+            f"{case['load_average_before'][0]:.1f} |"
+            if cpu
+            else f"| {case['streams']} x {case['rate_hz']:g} | {case['answered_fps']:.1f} | "
+            f"{case['answered_fps'] / engine:.2f} | {case['dropped']} | {case['errors']} | "
+            f"{lat_text} | - | - | {case['load_average_before'][0]:.1f} |"
+        )
+    return "\n".join(rows)
+
+
+def plot(results: dict[str, Any], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cases = results["cases"]
+    figure, (top, bottom) = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
+    for case in cases:
+        series = case["latency_series"]
+        if series:
+            t, v = zip(*series, strict=True)
+            top.scatter(t, v, s=3, alpha=0.5, label=f"{case['streams']} x {case['rate_hz']:g} Hz")
+        if case["rss_mib"]:
+            t, v = zip(*case["rss_mib"], strict=True)
+            bottom.plot(t, v, label=f"{case['streams']} streams")
+    top.set_ylabel("latency send -> answer (ms)")
+    top.set_yscale("log")
+    top.legend(markerscale=4, fontsize=8)
+    top.grid(alpha=0.3)
+    bottom.set_ylabel("server RSS (MiB)")
+    bottom.set_xlabel("seconds since the case started")
+    bottom.legend(fontsize=8)
+    bottom.grid(alpha=0.3)
+    figure.suptitle(results["title"], fontsize=9)
+    figure.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--model", type=Path, default=Path("models/default.onnx"))
+    parser.add_argument("--url", help="stream to a running server instead of starting one")
+    parser.add_argument("--pid", type=int, help="the running server's process id (with --url)")
+    parser.add_argument("--streams", type=int, nargs="+", default=[1, 4, 8, 16])
+    parser.add_argument("--rate", type=float, default=10.0, help="frames/s per stream")
+    parser.add_argument("--seconds", type=float, default=20.0, help="sending time per case")
+    parser.add_argument("--drop-policy", default="latest", choices=["latest", "none"])
+    parser.add_argument("--quality", type=int, default=90, help="JPEG quality of the frames")
+    parser.add_argument("--frames", type=int, default=50, help="distinct frames (cycled)")
+    parser.add_argument("--threads", type=int, default=0, help="server onnxruntime threads")
+    parser.add_argument(
+        "--env", action="append", default=[], help="server setting KEY=VALUE (repeatable)"
+    )
+    parser.add_argument("--no-engine", action="store_true", help="skip the engine timing")
+    parser.add_argument("--json", type=Path)
+    parser.add_argument("--png", type=Path)
+    parser.add_argument("--label", default="")
+    args = parser.parse_args(argv)
+
+    frames, source = load_frames(args.frames, args.quality)
+    env = dict(item.split("=", 1) for item in args.env)
+    results: dict[str, Any] = {
+        "when": time.strftime("%Y-%m-%d %H:%M"),
+        "machine": f"{platform.machine()}, {os.cpu_count()} CPUs",
+        "model": str(args.model),
+        "frames": source,
+        "server_env": env,
+        "label": args.label,
+        "cases": [],
+    }
+    engines: list[dict[str, Any]] = []
+    if not args.no_engine:
+        engines.append(engine_best(args.model, args.threads))
+    print(f"frames: {source}", flush=True)
+
+    async def all_cases(url: str, pid: int | None) -> None:
+        await run_case(url, frames, 1, args.rate, 2.0, args.drop_policy, None)  # warm up
+        for streams in args.streams:
+            case = await run_case(
+                url, frames, streams, args.rate, args.seconds, args.drop_policy, pid
+            )
+            results["cases"].append(case)
+            lat = case["latency_ms"]
+            print(
+                f"  {streams:>3} x {args.rate:g} Hz: {case['answered_fps']:.1f} answered/s, "
+                f"dropped {case['dropped']}/{case['sent']}, errors {case['errors']}, "
+                f"unanswered {case['unanswered']}, p50/p95/p99 "
+                f"{lat['p50'] or 0:.0f}/{lat['p95'] or 0:.0f}/{lat['p99'] or 0:.0f} ms, "
+                f"server CPU {1e3 * (case['server_cpu_s_per_answered'] or 0):.1f} ms/frame, "
+                f"load {case['load_average_before'][0]:.1f}",
+                flush=True,
+            )
+
+    if args.url:
+        asyncio.run(all_cases(args.url, args.pid))
+    else:
+        log = REPO / "runs" / "load" / f"server-{os.getpid()}.log"
+        with ServiceProcess(args.model, env, log_path=log, threads=args.threads) as service:
+            assert service.process is not None
+            results["model_info"] = {
+                k: v for k, v in service.model_info().items() if k != "metadata"
+            }
+            asyncio.run(all_cases(service.ws_url, service.process.pid))
+    if not args.no_engine:
+        engines.append(engine_best(args.model, args.threads))
+        best = max(engines, key=lambda e: e["best_fps"])
+        results["engine"] = {
+            **best,
+            "batch1_ms": min(e["batch1_ms"] for e in engines),
+            "runs": engines,
+        }
+    else:
+        results["engine"] = {"best_fps": float("nan"), "batch1_ms": float("nan")}
+    results["title"] = (
+        f"{args.model.name}, {args.rate:g} Hz per stream, {args.drop_policy}; engine best "
+        f"{results['engine']['best_fps']:.0f} frames/s (batch {results['engine'].get('best_batch')})"
+        f", batch-1 {results['engine']['batch1_ms']:.1f} ms; {results['when']}"
+    )
+    print(results["title"])
+    print(table(results))
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(results, indent=1) + "\n")
+    if args.png:
+        plot(results, args.png)
+    return results
+
+
+if __name__ == "__main__":
+    main()
