@@ -42,7 +42,7 @@ pytest: $(STAMP) browser-deps
 test: lint pytest
 
 demo: $(STAMP)
-	$(VENV)/bin/horizon demo
+	$(PY) -m clients.demo
 
 clean:
 	rm -rf $(VENV) demo_out .pytest_cache .mypy_cache .ruff_cache

@@ -1,7 +1,8 @@
 """Draw the service's answers on frames and write them as an H.264 MP4 that browsers play.
 
 The raw estimate is a thin line, the smoothed one a thick line, the ground truth (when known) a
-dashed white line; a readout gives roll, pitch and latency. Lines are drawn in the image coordinates
+dashed white line, the lane lines' vanishing point (when measured, :mod:`clients.lanes`) a magenta
+ring; a readout gives roll, pitch and latency. Lines are drawn in the image coordinates
 of :mod:`horizon.geometry` (OpenCV's pixel centres are at integer + 0.5 there, hence the sub-pixel
 shift). Video is written with PyAV's libx264 in ``yuv420p`` (OpenCV's ``mp4v`` does not play in
 Chromium); odd frame sizes are padded by one replicated row or column, since H.264 in 4:2:0 needs
@@ -27,6 +28,7 @@ UInt8Image = npt.NDArray[np.uint8]
 RAW_COLOUR = (0, 215, 255)  # BGR amber
 SMOOTHED_COLOUR = (80, 255, 0)  # BGR green
 TRUTH_COLOUR = (255, 255, 255)
+LANE_POINT_COLOUR = (255, 0, 255)  # BGR magenta
 _SHIFT = 4  # fixed-point bits for sub-pixel line drawing
 
 
@@ -99,14 +101,31 @@ def draw_readout(image: UInt8Image, lines: list[str]) -> None:
         )
 
 
+def draw_point(image: UInt8Image, x: float, y: float, colour: tuple[int, int, int]) -> None:
+    """A ring around the point ``(x, y)`` (image coordinates), in place; off-image points are skipped."""
+    height, width = image.shape[:2]
+    if not (0 <= x <= width and 0 <= y <= height):
+        return
+    s = _scale(image)
+    one = 1 << _SHIFT
+    centre = (int(round((x - 0.5) * one)), int(round((y - 0.5) * one)))
+    radius = int(round(max(3.0, 6.0 * s) * one))
+    cv2.circle(image, centre, radius, colour, max(1, int(round(s))), cv2.LINE_AA, _SHIFT)
+
+
 def annotate(
-    image: UInt8Image, result: FrameResult | None, truth: Horizon | None = None
+    image: UInt8Image,
+    result: FrameResult | None,
+    truth: Horizon | None = None,
+    lane_point: tuple[float, float] | None = None,
 ) -> UInt8Image:
-    """A copy of the BGR ``image`` with the result (and the truth, if given) drawn on it."""
+    """A copy of the BGR ``image`` with the result (and the truth, the lane point) drawn on it."""
     out = np.array(image, dtype=np.uint8, copy=True)
     s = _scale(out)
     if truth is not None:
         draw_line(out, truth, TRUTH_COLOUR, max(1, int(round(s))), dashed=True)
+    if lane_point is not None:
+        draw_point(out, lane_point[0], lane_point[1], LANE_POINT_COLOUR)
     if result is None or not result.ok:
         status = "no result" if result is None else result.status
         draw_readout(out, [f"frame {'' if result is None else result.source_frame}: {status}"])

@@ -116,13 +116,43 @@ def baseline_scores(
     return _scores(errors)
 
 
+def _label_free_a_tv(lines: Sequence[Horizon]) -> float:
+    """Mean over frames of ``max(|d yl/dt|, |d yr/dt|) / H`` (``numpy.gradient``, per frame)."""
+    if len(lines) < 2:
+        return math.nan
+    heights = np.array([[h.y_left / h.height, h.y_right / h.height] for h in lines])
+    change = np.abs(np.gradient(heights, axis=0))
+    return float(np.mean(np.max(change, axis=1)))
+
+
+def estimate_a_tv(results: Sequence[FrameResult], name: str = "smoothed") -> float:
+    """A_TV of the estimate itself: how fast the line moves, with no labels.
+
+    The paper's A_TV is the mean ``|d L_e / dt|`` of the error; here the line's own border heights
+    take the error's place: the mean over answered frames of ``max(|d y_left/dt|, |d y_right/dt|)``
+    over the image height, by ``numpy.gradient`` along the clip (per frame). For a camera whose true
+    horizon does not move it bounds the A_TV from above; on a moving camera it also contains the
+    true horizon's motion (measure the truth the same way with :func:`truth_a_tv`).
+
+    Args:
+        results: the stream's results in order; frames without a horizon are skipped.
+        name: ``"raw"`` or ``"smoothed"``.
+    """
+    return _label_free_a_tv([getattr(r, name) for r in results if r.ok])
+
+
+def truth_a_tv(lines: Sequence[Horizon]) -> float:
+    """The same figure as :func:`estimate_a_tv` for ground-truth lines (how fast the truth moves)."""
+    return _label_free_a_tv(lines)
+
+
 def steadiness(results: Sequence[FrameResult]) -> dict[str, Any]:
     """How much the estimates move between consecutive answered frames (no labels needed).
 
     Returns:
-        For ``raw`` and ``smoothed``: mean absolute frame-to-frame change of the line's centre height
-        (fraction of the image height) and slope (degrees), and the standard deviation of each over
-        the clip; plus the smoothed roll and pitch statistics.
+        For ``raw`` and ``smoothed``: ``a_tv`` (:func:`estimate_a_tv`), mean absolute frame-to-frame
+        change of the line's centre height (fraction of the image height) and slope (degrees), and
+        the standard deviation of each over the clip; plus the smoothed roll and pitch statistics.
     """
     answered = [r for r in results if r.ok]
     out: dict[str, Any] = {"frames": len(answered)}
@@ -133,6 +163,7 @@ def steadiness(results: Sequence[FrameResult]) -> dict[str, Any]:
         offsets = np.array([h.offset for h in lines])
         slopes = np.degrees(np.array([h.slope for h in lines]))
         out[name] = {
+            "a_tv": estimate_a_tv(answered, name),
             "mean_abs_change_offset": float(np.mean(np.abs(np.diff(offsets)))),
             "mean_abs_change_slope_deg": float(np.mean(np.abs(np.diff(slopes)))),
             "std_offset": float(np.std(offsets)),

@@ -2,8 +2,10 @@
 
 Offset and slope are the normalised form of :mod:`horizon.geometry` (offset: the line's height at the
 centre column minus half the image height, over the height, positive below the centre; slope in
-degrees, positive rising to the right). With ground truth a third panel shows ``L_e`` per frame.
-Figures are small (100 dpi) so that committed PNGs stay in the tens of kilobytes.
+degrees, positive rising to the right). With ground truth a panel shows ``L_e`` per frame; with lane
+vanishing points (:mod:`clients.lanes`) a panel shows each point's height above or below the
+lines. The offset panel states the label-free A_TV of the estimates
+(:func:`clients.evaluation.estimate_a_tv`). Figures are small (100 dpi) so that committed PNGs stay in the tens of kilobytes.
 """
 
 from __future__ import annotations
@@ -18,7 +20,10 @@ matplotlib.use("Agg")
 
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.axes import Axes
 
+from clients.evaluation import estimate_a_tv
+from clients.lanes import LanePoint
 from clients.results import FrameResult
 from horizon.data.labels import FrameLabel
 from horizon.geometry import max_horizon_error
@@ -32,8 +37,9 @@ def plot_trajectory(
     labels: Sequence[FrameLabel] | None = None,
     fps: float | None = None,
     title: str = "",
+    lane_points: Sequence[LanePoint] | None = None,
 ) -> Path:
-    """Plot offset and slope over the stream (and ``L_e`` when ``labels`` are given).
+    """Plot offset and slope over the stream (and ``L_e``, lane points when given).
 
     Args:
         results: the stream's results in frame order; frames without a horizon leave gaps.
@@ -41,6 +47,7 @@ def plot_trajectory(
         labels: ground truth, paired with results by source frame index.
         fps: when given the x axis is in seconds, else in frames.
         title: the figure's title.
+        lane_points: lane vanishing points of the streamed frames (same pixels as the results).
     """
     answered = [r for r in results if r.ok]
     scale = 1.0 / fps if fps else 1.0
@@ -48,9 +55,8 @@ def plot_trajectory(
     raw = [r.raw for r in answered]
     smoothed = [r.smoothed for r in answered]
     with_truth = bool(labels)
-    fig, axes = plt.subplots(
-        3 if with_truth else 2, 1, figsize=(6.4, 5.4 if with_truth else 4.0), sharex=True
-    )
+    panels = 2 + int(with_truth) + int(lane_points is not None)
+    fig, axes = plt.subplots(panels, 1, figsize=(6.4, 1.4 + 1.3 * panels), sharex=True)
     axes[0].plot(t, [h.offset for h in raw], color="tab:orange", linewidth=0.8, label="raw")
     axes[0].plot(t, [h.offset for h in smoothed], color="tab:green", linewidth=2, label="smoothed")
     axes[1].plot(t, np.degrees([h.slope for h in raw]), color="tab:orange", linewidth=0.8)
@@ -72,6 +78,12 @@ def plot_trajectory(
             axes[2].plot(tp, errors, color=colour, linewidth=width)
         axes[2].set_ylabel("$L_e$")
         axes[2].set_ylim(bottom=0)
+    if lane_points is not None:
+        _plot_lane_points(axes[-1], answered, lane_points, labels, scale)
+    if len(answered) >= 2:
+        a_tv = f"A_TV of the estimate: raw {estimate_a_tv(answered, 'raw'):.4f}, smoothed "
+        a_tv += f"{estimate_a_tv(answered, 'smoothed'):.4f}"
+        axes[0].text(0.01, 0.04, a_tv, transform=axes[0].transAxes, fontsize=7)
     axes[0].set_ylabel("offset (of height)")
     axes[0].invert_yaxis()  # lower on screen is lower on the plot
     axes[1].set_ylabel("slope (deg)")
@@ -87,3 +99,42 @@ def plot_trajectory(
     fig.savefig(out, dpi=DPI)
     plt.close(fig)
     return out
+
+
+def _plot_lane_points(
+    ax: Axes,
+    answered: Sequence[FrameResult],
+    points: Sequence[LanePoint],
+    labels: Sequence[FrameLabel] | None,
+    scale: float,
+) -> None:
+    """Each lane point's height below (+) or above (-) the lines, as a fraction of the height."""
+    by_frame = {r.source_frame: r for r in answered}
+    for name, colour, width in (("raw", "tab:orange", 0.8), ("smoothed", "tab:green", 2)):
+        tp, dist = [], []
+        for p in points:
+            if p.frame in by_frame:
+                line = getattr(by_frame[p.frame], name)
+                tp.append(p.frame * scale)
+                dist.append((p.y - float(line.y_at(p.x))) / line.height)
+        ax.plot(tp, dist, color=colour, linewidth=width)
+        if name == "smoothed" and dist:
+            ax.text(
+                0.01,
+                0.04,
+                f"median |point - smoothed| {np.median(np.abs(dist)):.4f} ({len(dist)} frames)",
+                transform=ax.transAxes,
+                fontsize=7,
+            )
+    if labels and answered:
+        height = answered[0].raw.height  # the frames' (and so the points') height
+        tt, dist = [], []
+        for p in points:
+            if p.frame < len(labels):
+                truth = labels[p.frame].horizon
+                truth = truth.resize(truth.width * height / truth.height, height)
+                tt.append(p.frame * scale)
+                dist.append((p.y - float(truth.y_at(p.x))) / height)
+        ax.plot(tt, dist, "k--", linewidth=1.2)
+    ax.axhline(0.0, color="grey", linewidth=0.6)
+    ax.set_ylabel("lane point - line")

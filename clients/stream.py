@@ -3,8 +3,9 @@
 Frames are JPEG-encoded and sent over the websocket with at most ``--window`` unanswered; the
 connection is resumed when it drops. Outputs: an annotated H.264 video (``--out``), the service's
 answers one JSON object per line (``--jsonl``), a plot of offset and slope over time (``--plot``),
-and with ``--labels`` the metrics against the ground truth. A summary (frames sent, answered,
-dropped, latency percentiles) ends every run.
+and with ``--labels`` the metrics against the ground truth; with ``--lanes`` the lane lines'
+vanishing point of every frame (:mod:`clients.lanes`), drawn, plotted and compared with the
+estimates. A summary (frames sent, answered, dropped, latency percentiles) ends every run.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from clients.evaluation import evaluate, format_scores, load_labels
+from clients.lanes import LanePoint, format_lane_report, lane_report, lane_vanishing_point
 from clients.results import FrameResult, write_results
 from clients.session import SessionOptions, StreamError, StreamSession
 from clients.sources import DEFAULT_FOLDER_FPS, Frame, SourceError, latest_only, open_source
@@ -88,6 +90,12 @@ def build_parser() -> argparse.ArgumentParser:
         choices=("none", "latest"),
         help="service drop policy (default: none for files and folders, latest for cameras)",
     )
+    parser.add_argument(
+        "--lanes",
+        action="store_true",
+        help="measure the lane lines' vanishing point in every frame and compare it with the "
+        "estimates (road video; needs no labels)",
+    )
     parser.add_argument("--smoothing", type=float, help="exponential smoothing alpha (0, 1]")
     parser.add_argument("--jpeg-quality", type=int, default=90, help="JPEG quality 1-100")
     parser.add_argument("--max-frames", type=int, help="stop after this many frames")
@@ -114,6 +122,8 @@ class _Outputs:
 
         self.results: list[FrameResult] = []
         self.labels = labels
+        self.lanes: list[LanePoint] | None = [] if args.lanes else None
+        self.frame_height: int | None = None
         self.writer = None
         if args.out is not None:
             from clients.annotate import VideoWriter
@@ -126,13 +136,20 @@ class _Outputs:
 
     def __call__(self, frame: Frame, result: FrameResult) -> None:
         self.results.append(result)
+        self.frame_height = frame.image.shape[0]
+        point = None
+        if self.lanes is not None:
+            point = lane_vanishing_point(frame.image, frame.index)
+            if point is not None:
+                self.lanes.append(point)
         if self.writer is not None:
             from clients.annotate import annotate
 
             truth = None
             if self.labels and frame.index < len(self.labels):
                 truth = self.labels[frame.index].horizon
-            self.writer.write(annotate(frame.image, result, truth))
+            marker = None if point is None else (point.x, point.y)
+            self.writer.write(annotate(frame.image, result, truth, marker))
         if result.rtt_ms is not None and result.ok:
             self.recent_rtt.append(result.rtt_ms)
         self.bar.update(1)
@@ -185,11 +202,17 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         from clients.plot import plot_trajectory
 
         title = Path(args.source).name or str(args.source)
-        plot_trajectory(outputs.results, args.plot, labels, fps=fps, title=title)
+        plot_trajectory(
+            outputs.results, args.plot, labels, fps=fps, title=title, lane_points=outputs.lanes
+        )
     if labels:
         scores = evaluate(outputs.results, labels)
         report["metrics"] = scores
         print(format_scores(scores))
+    if outputs.lanes is not None and outputs.frame_height is not None:
+        truth = [label.horizon for label in labels] if labels else None
+        report["lanes"] = lane_report(outputs.results, outputs.lanes, outputs.frame_height, truth)
+        print(format_lane_report(report["lanes"], len(outputs.results)))
     for name in ("out", "jsonl", "plot"):
         path = getattr(args, name)
         if path is not None and (name != "out" or (outputs.writer and outputs.writer.frames)):

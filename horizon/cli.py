@@ -19,7 +19,7 @@ VERBS: dict[str, tuple[str, str]] = {
     "serve": ("service.cli", "run the streaming horizon service"),
     "stream": ("clients.stream", "stream a video, folder or camera to the service"),
     "image": ("clients.image", "send one image to the service's REST endpoint"),
-    "demo": ("horizon.demo", "run the end-to-end demo"),
+    "demo": ("clients.demo", "run the end-to-end demo (synthetic drive, dashcam clip, KITTI)"),
 }
 
 

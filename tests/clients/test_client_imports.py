@@ -13,7 +13,8 @@ MODULES = (
     "clients.annotate",
     "clients.plot",
     "clients.evaluation",
-    "horizon.demo",
+    "clients.demo",
+    "clients.lanes",
     "horizon.data.synth",  # what the demo imports when it runs
     "horizon.data.kitti",
 )
