@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import json
 import os
 import platform
@@ -309,22 +310,24 @@ async def run_case(
 def table(results: dict[str, Any]) -> str:
     engine = results["engine"]["best_fps"]
     rows = [
-        "| streams x Hz | answered frames/s | x engine best | dropped | errors | latency p50 / p95 / "
+        "| variant | streams x Hz | answered frames/s | x engine best | dropped | errors | latency p50 / p95 / "
         "p99 ms | server CPU ms/frame | server cores | load avg |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for case in results["cases"]:
         lat = case["latency_ms"]
         cpu = case["server_cpu_s_per_answered"]
         lat_text = f"{lat['p50']:.0f} / {lat['p95']:.0f} / {lat['p99']:.0f}" if lat["p50"] else "-"
         rows.append(
-            f"| {case['streams']} x {case['rate_hz']:g} | {case['answered_fps']:.1f} | "
+            f"| {case['variant']} | {case['streams']} x {case['rate_hz']:g} | "
+            f"{case['answered_fps']:.1f} | "
             f"{case['answered_fps'] / engine:.2f} | {case['dropped']} of {case['sent']} "
             f"({100 * case['dropped_fraction']:.1f} %) | {case['errors']} | {lat_text} | "
             f"{cpu * 1e3:.1f} | {case['server_cpu_cores']:.2f} | "
             f"{case['load_average_before'][0]:.1f} |"
             if cpu
-            else f"| {case['streams']} x {case['rate_hz']:g} | {case['answered_fps']:.1f} | "
+            else f"| {case['variant']} | {case['streams']} x {case['rate_hz']:g} | "
+            f"{case['answered_fps']:.1f} | "
             f"{case['answered_fps'] / engine:.2f} | {case['dropped']} | {case['errors']} | "
             f"{lat_text} | - | - | {case['load_average_before'][0]:.1f} |"
         )
@@ -343,10 +346,12 @@ def plot(results: dict[str, Any], path: Path) -> None:
         series = case["latency_series"]
         if series:
             t, v = zip(*series, strict=True)
-            top.scatter(t, v, s=3, alpha=0.5, label=f"{case['streams']} x {case['rate_hz']:g} Hz")
+            name = f"{case['variant']}: " if case["variant"] else ""
+            label = f"{name}{case['streams']} x {case['rate_hz']:g} Hz"
+            top.scatter(t, v, s=3, alpha=0.5, label=label)
         if case["rss_mib"]:
             t, v = zip(*case["rss_mib"], strict=True)
-            bottom.plot(t, v, label=f"{case['streams']} streams")
+            bottom.plot(t, v, label=f"{case['variant']} {case['streams']} streams".strip())
     top.set_ylabel("latency send -> answer (ms)")
     top.set_yscale("log")
     top.legend(markerscale=4, fontsize=8)
@@ -377,6 +382,13 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument(
         "--env", action="append", default=[], help="server setting KEY=VALUE (repeatable)"
     )
+    parser.add_argument(
+        "--variant",
+        action="append",
+        default=[],
+        help="NAME:KEY=VALUE,KEY=VALUE: one more server with these settings on top of --env; "
+        "the variants' servers run side by side and take turns at each stream count",
+    )
     parser.add_argument("--no-engine", action="store_true", help="skip the engine timing")
     parser.add_argument("--json", type=Path)
     parser.add_argument("--png", type=Path)
@@ -399,34 +411,50 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         engines.append(engine_best(args.model, args.threads))
     print(f"frames: {source}", flush=True)
 
-    async def all_cases(url: str, pid: int | None) -> None:
-        await run_case(url, frames, 1, args.rate, 2.0, args.drop_policy, None)  # warm up
+    variants: dict[str, dict[str, str]] = {}
+    for spec in args.variant or [":"]:
+        name, _, pairs = spec.partition(":")
+        variants[name] = {**env, **dict(p.split("=", 1) for p in pairs.split(",") if p)}
+    results["variants"] = variants
+
+    async def all_cases(servers: dict[str, tuple[str, int | None]]) -> None:
+        for url, _ in servers.values():
+            await run_case(url, frames, 1, args.rate, 2.0, args.drop_policy, None)  # warm up
         for streams in args.streams:
-            case = await run_case(
-                url, frames, streams, args.rate, args.seconds, args.drop_policy, pid
-            )
-            results["cases"].append(case)
-            lat = case["latency_ms"]
-            print(
-                f"  {streams:>3} x {args.rate:g} Hz: {case['answered_fps']:.1f} answered/s, "
-                f"dropped {case['dropped']}/{case['sent']}, errors {case['errors']}, "
-                f"unanswered {case['unanswered']}, p50/p95/p99 "
-                f"{lat['p50'] or 0:.0f}/{lat['p95'] or 0:.0f}/{lat['p99'] or 0:.0f} ms, "
-                f"server CPU {1e3 * (case['server_cpu_s_per_answered'] or 0):.1f} ms/frame, "
-                f"load {case['load_average_before'][0]:.1f}",
-                flush=True,
-            )
+            for name, (url, pid) in servers.items():
+                case = await run_case(
+                    url, frames, streams, args.rate, args.seconds, args.drop_policy, pid
+                )
+                case["variant"] = name
+                results["cases"].append(case)
+                lat = case["latency_ms"]
+                print(
+                    f"  {name:>10} {streams:>3} x {args.rate:g} Hz: "
+                    f"{case['answered_fps']:.1f} answered/s, "
+                    f"dropped {case['dropped']}/{case['sent']}, errors {case['errors']}, "
+                    f"unanswered {case['unanswered']}, p50/p95/p99 "
+                    f"{lat['p50'] or 0:.0f}/{lat['p95'] or 0:.0f}/{lat['p99'] or 0:.0f} ms, "
+                    f"server CPU {1e3 * (case['server_cpu_s_per_answered'] or 0):.1f} ms/frame, "
+                    f"load {case['load_average_before'][0]:.1f}",
+                    flush=True,
+                )
 
     if args.url:
-        asyncio.run(all_cases(args.url, args.pid))
+        asyncio.run(all_cases({"": (args.url, args.pid)}))
     else:
-        log = REPO / "runs" / "load" / f"server-{os.getpid()}.log"
-        with ServiceProcess(args.model, env, log_path=log, threads=args.threads) as service:
-            assert service.process is not None
-            results["model_info"] = {
-                k: v for k, v in service.model_info().items() if k != "metadata"
-            }
-            asyncio.run(all_cases(service.ws_url, service.process.pid))
+        with contextlib.ExitStack() as stack:
+            servers: dict[str, tuple[str, int | None]] = {}
+            for name, settings in variants.items():
+                log = REPO / "runs" / "load" / f"server-{os.getpid()}-{name or 'default'}.log"
+                service = stack.enter_context(
+                    ServiceProcess(args.model, settings, log_path=log, threads=args.threads)
+                )
+                assert service.process is not None
+                servers[name] = (service.ws_url, service.process.pid)
+                results["model_info"] = {
+                    k: v for k, v in service.model_info().items() if k != "metadata"
+                }
+            asyncio.run(all_cases(servers))
     if not args.no_engine:
         engines.append(engine_best(args.model, args.threads))
         best = max(engines, key=lambda e: e["best_fps"])

@@ -96,13 +96,16 @@ def main(argv: list[str] | None = None) -> int:
     except ValidationError as exc:
         print(f"horizon serve: invalid settings:\n{exc}", file=sys.stderr)
         return 2
-    configure_logging(settings.log_level, settings.log_json)
+    writer = configure_logging(settings.log_level, settings.log_json)
     try:
-        app = create_app(settings)
-    except ModelError as exc:
-        print(f"horizon serve: {exc}", file=sys.stderr)
-        return 2
-    DrainingServer(uvicorn_config(app, settings)).run()
+        try:
+            app = create_app(settings)
+        except ModelError as exc:
+            print(f"horizon serve: {exc}", file=sys.stderr)
+            return 2
+        DrainingServer(uvicorn_config(app, settings)).run()
+    finally:
+        writer.stop()
     return 0
 
 

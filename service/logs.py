@@ -4,16 +4,23 @@
 ``{"ts": ..., "level": "info", "logger": ..., "event": "frame_error", "stream_id": ..., "code": ...}``.
 API keys never reach a log: :class:`RedactTokens` masks ``token=`` in every message (uvicorn logs
 websocket URLs with their query string).
+
+Logging never blocks the event loop: a record is formatted where it is logged and put on a bounded
+queue without waiting (:class:`DroppingQueueHandler`); one daemon thread (:class:`LogWriter`)
+writes the lines to stderr. If nobody reads stderr (a full pipe), only that thread waits; once the
+queue is full further records are dropped and counted, and the service keeps answering.
 """
 
 from __future__ import annotations
 
 import json
 import logging
+import queue
 import re
 import sys
+import threading
 import time
-from typing import Any
+from typing import IO, Any
 
 _TOKEN = re.compile(r"([?&]token=)[^&\s\"']+")
 _FIELDS = "horizon_fields"
@@ -54,9 +61,79 @@ def log_event(logger: logging.Logger, event: str, level: int = logging.INFO, **f
         logger.log(level, "%s %s", event, fields, extra={_FIELDS: {"event": event, **fields}})
 
 
-def configure_logging(level: str = "info", json_lines: bool = True) -> None:
-    """Send ``horizon``/``service``/``uvicorn`` logs to stderr, as JSON lines when asked."""
-    handler = logging.StreamHandler(sys.stderr)
+class DroppingQueueHandler(logging.Handler):
+    """Formats a record in the caller's thread and queues the line without ever waiting.
+
+    Attributes:
+        dropped: records lost because the queue was full (the writer could not keep up).
+    """
+
+    def __init__(self, lines: queue.Queue[str | None]) -> None:
+        super().__init__()
+        self.lines = lines
+        self.dropped = 0
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            line = self.format(record)
+        except Exception:
+            self.handleError(record)
+            return
+        try:
+            self.lines.put_nowait(line)
+        except queue.Full:
+            self.dropped += 1
+
+
+class LogWriter:
+    """The one thread that writes queued log lines to a stream (stderr by default).
+
+    Args:
+        stream: where lines go (a blocked write blocks only this thread).
+        capacity: lines queued at most; more are dropped by :class:`DroppingQueueHandler`.
+    """
+
+    def __init__(self, stream: IO[str] | None = None, capacity: int = 10_000) -> None:
+        self.stream = stream
+        self.lines: queue.Queue[str | None] = queue.Queue(maxsize=capacity)
+        self.handler = DroppingQueueHandler(self.lines)
+        self._thread = threading.Thread(target=self._write, name="horizon-log-writer", daemon=True)
+        self._thread.start()
+
+    def _write(self) -> None:
+        while True:
+            line = self.lines.get()
+            if line is None:
+                return
+            stream = self.stream or sys.stderr
+            try:
+                stream.write(line + "\n")
+                stream.flush()
+            except Exception:  # a closed or broken stderr must not end the service
+                continue
+
+    def stop(self, timeout_s: float = 1.0) -> None:
+        """Write what is queued (waiting at most ``timeout_s``), then end the thread."""
+        try:
+            self.lines.put(None, timeout=timeout_s)
+        except queue.Full:
+            return
+        self._thread.join(timeout_s)
+
+
+_writer: LogWriter | None = None
+
+
+def configure_logging(level: str = "info", json_lines: bool = True) -> LogWriter:
+    """Send ``service``/``uvicorn`` logs to stderr through one writer thread, as JSON lines when asked.
+
+    Returns the :class:`LogWriter` (a second call replaces the first's).
+    """
+    global _writer
+    if _writer is not None:
+        _writer.stop(0.1)
+    writer = _writer = LogWriter()
+    handler = writer.handler
     handler.addFilter(RedactTokens())
     if json_lines:
         handler.setFormatter(JsonFormatter())
@@ -68,3 +145,4 @@ def configure_logging(level: str = "info", json_lines: bool = True) -> None:
         logger.propagate = False
         logger.setLevel(level.upper())
         logger.addFilter(RedactTokens())
+    return writer

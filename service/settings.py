@@ -31,9 +31,9 @@ class Settings(BaseSettings):
     )
     inter_op_threads: int = Field(default=1, ge=0, description="onnxruntime inter-op threads")
     intra_op_spinning: bool = Field(
-        default=True,
-        description="onnxruntime's intra-op threads spin between calls (false: they sleep, "
-        "leaving the cores to decoding and other processes)",
+        default=False,
+        description="onnxruntime's intra-op threads spin-wait between calls (its own default); "
+        "off here: bench/load.py measured 2.4x less server CPU per frame at 1 stream without it",
     )
     decode_threads: int = Field(default=2, ge=1, description="threads decoding and fitting images")
     decode_reduced: bool = Field(
