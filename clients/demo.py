@@ -296,6 +296,8 @@ def print_part(title: str, entry: dict[str, Any]) -> None:
     if lanes:
         answered = entry["stream"]["answered"]
         print(f"  lane point found in {lanes.get('frames_with_point', 0)} of {answered} frames")
+        if "note" in lanes:
+            print(f"    ({lanes['note']})")
         for name in ("smoothed", "raw", "truth"):
             stats = lanes.get(name)
             if stats:

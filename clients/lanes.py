@@ -13,7 +13,10 @@ The point is found per frame without a model: Canny edges in a trapezoid over th
 flatter than 75 degrees (lane lines in perspective; not car bottoms or poles), then the point
 nearest to all segment lines in the least-squares sense, re-fitted twice on the segments within
 ``max(3 px, 1 % of the width)`` of it. A frame gets no point unless segments leaning left and
-segments leaning right both survive, so one lane line alone (or none) gives nothing.
+segments leaning right both survive with at least ``MIN_SIDE_LENGTH`` of the height in total each,
+and the point lies across the image and above the trapezoid (where lines on the road in front must
+meet): one lane line alone, kerbs and shadows of a street without markings give nothing. A clip's
+distances are reported only when at least ``MIN_FRAMES_FRACTION`` of its frames have a point.
 """
 
 from __future__ import annotations
@@ -34,6 +37,8 @@ UInt8Image = npt.NDArray[np.uint8]
 
 ROI_TOP = 0.6  # the trapezoid's top edge, as a fraction of the height from the top
 MIN_ANGLE_DEG, MAX_ANGLE_DEG = 20.0, 75.0  # segment angle from the horizontal
+MIN_SIDE_LENGTH = 0.1  # agreeing segments' total length on each side, as a fraction of the height
+MIN_FRAMES_FRACTION = 0.25
 
 
 @dataclass(frozen=True)
@@ -99,9 +104,16 @@ def lane_vanishing_point(image: UInt8Image, frame: int = 0) -> LanePoint | None:
         point, *_ = np.linalg.lstsq(normal * weight[:, None], offset * weight, rcond=None)
         inliers = np.abs(normal @ point - offset) < tolerance
         tolerance = max(3.0, 0.01 * width)
-    if not (inliers & leans_right).any() or not (inliers & ~leans_right).any():
+    height = image.shape[0]
+    enough = MIN_SIDE_LENGTH * height
+    if np.sum(length[inliers & leans_right]) < enough:
         return None
-    return LanePoint(frame, float(point[0]), float(point[1]), int(inliers.sum()))
+    if np.sum(length[inliers & ~leans_right]) < enough:
+        return None
+    x, y = float(point[0]), float(point[1])
+    if not (0.0 <= x <= width and y < ROI_TOP * height):
+        return None
+    return LanePoint(frame, x, y, int(inliers.sum()))
 
 
 def lane_points(frames: Iterable[tuple[int, UInt8Image]]) -> list[LanePoint]:
@@ -161,7 +173,11 @@ def lane_report(
         distance from point to line (a bias: grade or estimate), the median and 90th percentile of
         its magnitude (fractions of the height) and the median magnitude in pixels.
     """
+    frames = sum(1 for r in results if r.ok)
     out: dict[str, Any] = {"frames_with_point": len(points)}
+    if len(points) < max(2, MIN_FRAMES_FRACTION * frames):
+        out["note"] = "too few frames with a lane point to report distances"
+        return out
     if len(points) >= 2:
         ys = np.array([p.y for p in points]) / height
         out["point_a_tv"] = float(np.mean(np.abs(np.gradient(ys))))
@@ -182,6 +198,8 @@ def lane_report(
 def format_lane_report(report: dict[str, Any], frames: int) -> str:
     """Human-readable lines of :func:`lane_report`'s output (``frames``: how many were measured)."""
     lines = [f"lane vanishing point found in {report['frames_with_point']} of {frames} frames"]
+    if "note" in report:
+        lines.append(f"  ({report['note']})")
     for name in ("raw", "smoothed", "truth"):
         stats = report.get(name)
         if stats:
