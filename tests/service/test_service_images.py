@@ -6,6 +6,8 @@ import struct
 import zlib
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from service_models import encode, random_frames
 
 from service.images import (
@@ -88,3 +90,65 @@ def test_corrupt_images() -> None:
     struct.pack_into(">II", lying, 16, 41, 30)
     with pytest.raises(BadImage):
         decode_rgb(bytes(lying), probe(bytes(lying)))
+
+
+# -- Pillow as the oracle ----------------------------------------------------------------------------
+# The probe stays hand-written because it is measured 10-100x faster than Pillow's lazy
+# ``Image.open`` on the same frames (docs/service.md); Pillow, a well-kept reader, checks it here.
+_PIL_FORMATS = {".png": "PNG", ".jpg": "JPEG", ".webp": "WEBP", ".bmp": "BMP"}
+
+
+def _pillow_size(data: bytes) -> tuple[int, int]:
+    import io
+
+    from PIL import Image
+
+    with Image.open(io.BytesIO(data), formats=list(_PIL_FORMATS.values())) as image:
+        return image.size
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    ext=st.sampled_from(sorted(_PIL_FORMATS)),
+    width=st.integers(1, 700),
+    height=st.integers(1, 700),
+    quality=st.integers(30, 101),
+)
+def test_probe_agrees_with_pillow(ext: str, width: int, height: int, quality: int) -> None:
+    import cv2
+
+    rgb = random_frames(1, width, height, seed=width * 1000 + height)[0]
+    params = {".jpg": [cv2.IMWRITE_JPEG_QUALITY, min(quality, 100)]}
+    params[".webp"] = [cv2.IMWRITE_WEBP_QUALITY, quality]
+    ok, buffer = cv2.imencode(ext, rgb, params.get(ext, []))
+    assert ok
+    data = buffer.tobytes()
+    header = probe(data)
+    assert (header.width, header.height) == _pillow_size(data) == (width, height)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    ext=st.sampled_from(sorted(_PIL_FORMATS)),
+    edits=st.lists(st.tuples(st.integers(0, 63), st.integers(0, 255)), min_size=1, max_size=6),
+    cut=st.integers(0, 400),
+)
+def test_corrupt_headers_raise_only_image_errors(
+    ext: str, edits: list[tuple[int, int]], cut: int
+) -> None:
+    """Bytes flipped in the header, or the file cut short: a typed error or a size, never a crash;
+    and whatever size the probe states, the decode either agrees or refuses."""
+    data = bytearray(encode(random_frames(1, 48, 32, seed=7)[0], ext))
+    for position, value in edits:
+        if position < len(data):
+            data[position] = value
+    corrupted = bytes(data[: max(1, len(data) - cut)])
+    try:
+        header = check_limits(corrupted, max_bytes=1 << 20, max_pixels=1 << 22)
+    except (BadImage, ImageTooLarge):
+        return
+    try:
+        rgb = decode_rgb(corrupted, header)
+    except BadImage:
+        return
+    assert rgb.shape == (header.height, header.width, 3)
