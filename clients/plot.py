@@ -82,8 +82,9 @@ def plot_trajectory(
         _plot_lane_points(axes[-1], answered, lane_points, labels, scale)
     if len(answered) >= 2:
         a_tv = f"A_TV of the estimate: raw {estimate_a_tv(answered, 'raw'):.4f}, smoothed "
-        a_tv += f"{estimate_a_tv(answered, 'smoothed'):.4f}"
-        axes[0].text(0.01, 0.04, a_tv, transform=axes[0].transAxes, fontsize=7)
+        title = (
+            (title + "\n" if title else "") + a_tv + f"{estimate_a_tv(answered, 'smoothed'):.4f}"
+        )
     axes[0].set_ylabel("offset (of height)")
     axes[0].invert_yaxis()  # lower on screen is lower on the plot
     axes[1].set_ylabel("slope (deg)")
@@ -119,13 +120,10 @@ def _plot_lane_points(
                 dist.append((p.y - float(line.y_at(p.x))) / line.height)
         ax.plot(tp, dist, color=colour, linewidth=width)
         if name == "smoothed" and dist:
-            ax.text(
-                0.01,
-                0.04,
-                f"median |point - smoothed| {np.median(np.abs(dist)):.4f} ({len(dist)} frames)",
-                transform=ax.transAxes,
-                fontsize=7,
+            summary = (
+                f"median |point - smoothed| {np.median(np.abs(dist)):.4f} ({len(dist)} frames)"
             )
+            ax.set_title(f"lane lines' vanishing point: {summary}", fontsize=8)
     if labels and answered:
         height = answered[0].raw.height  # the frames' (and so the points') height
         tt, dist = [], []
