@@ -152,6 +152,22 @@ class StartedMessage(BaseModel):
     model: ModelInfo
 
 
+class TimingsModel(BaseModel):
+    """Where a frame's ``latency_ms`` went on the server: consecutive parts that add up to it.
+
+    ``queued``: from its arrival until the stream's processor took it (the stream's previous frame
+    was still being answered); ``decode``: decoding and fitting it on the decode pool (including
+    waiting for a pool thread); ``model``: waiting for and running the model step (micro-batched
+    with other streams' frames); ``answer``: folding the output into the stream and building the
+    answer.
+    """
+
+    queued: float
+    decode: float
+    model: float
+    answer: float
+
+
 class HorizonMessage(BaseModel):
     """One frame's answer."""
 
@@ -164,6 +180,7 @@ class HorizonMessage(BaseModel):
     smoothed: HorizonModel
     pose: PoseModel
     latency_ms: float
+    timings_ms: TimingsModel | None = None
     dropped: int
 
 
@@ -227,6 +244,7 @@ def horizon_message(
     dropped: int,
     seq: Any = None,
     timestamp: Any = None,
+    timings_ms: TimingsModel | None = None,
 ) -> HorizonMessage:
     return HorizonMessage(
         frame=estimate.frame,
@@ -237,6 +255,7 @@ def horizon_message(
         smoothed=HorizonModel.of(estimate.smoothed),
         pose=pose_model(estimate),
         latency_ms=latency_ms,
+        timings_ms=timings_ms,
         dropped=dropped,
     )
 

@@ -40,6 +40,7 @@ from service.protocol import (
     ModelInfo,
     StartedMessage,
     StartMessage,
+    TimingsModel,
     horizon_message,
     to_text,
 )
@@ -274,6 +275,7 @@ class StreamSession:
             await self.close(CLOSE_INTERNAL, "internal error")
 
     async def _process_frame(self, item: QueuedFrame) -> None:
+        taken_at = time.perf_counter()
         stream = self.require_stream()
         if item.error is not None:
             self.consecutive_errors += 1
@@ -294,7 +296,9 @@ class StreamSession:
             code = "too_large" if isinstance(exc, ImageTooLarge) else "bad_image"
             await self.error(code, str(exc), item.frame)
             return
+        decoded_at = time.perf_counter()
         result = await self.context.scheduler.step(prepared.image, stream.recurrent)
+        stepped_at = time.perf_counter()
         try:
             estimate = stream.observe(item.frame, prepared.fit, result)
         except GeometryError as exc:
@@ -302,9 +306,17 @@ class StreamSession:
             await self.error("model_error", f"the model's output is unusable: {exc}", item.frame)
             return
         self.consecutive_errors = 0
-        latency_s = time.perf_counter() - item.received_at
+        answered_at = time.perf_counter()
+        latency_s = answered_at - item.received_at
         self.metrics.frames.labels(transport="websocket").inc()
         self.metrics.latency.labels(transport="websocket").observe(latency_s)
+        # Consecutive intervals of one clock, so the parts add up to latency_ms exactly.
+        timings = TimingsModel(
+            queued=(taken_at - item.received_at) * 1e3,
+            decode=(decoded_at - taken_at) * 1e3,
+            model=(stepped_at - decoded_at) * 1e3,
+            answer=(answered_at - stepped_at) * 1e3,
+        )
         await self.send(
             horizon_message(
                 estimate,
@@ -312,5 +324,6 @@ class StreamSession:
                 dropped=stream.dropped,
                 seq=item.seq,
                 timestamp=item.timestamp,
+                timings_ms=timings,
             )
         )

@@ -178,7 +178,17 @@ def test_page_streams_a_video_and_draws_the_horizon(
             assert any(g > 200 and r < 120 and b < 160 for r, g, b in column), column
             readout = page.page.inner_text("#roll")
             assert readout.endswith("°")
-            assert page.page.inner_text("#latency").endswith(")")
+            # The latency readout's parts add up (same frames, means of parts = mean of the whole).
+            parts = page.page.evaluate("() => window.horizonPage.latencyParts")
+            assert parts["frames"] >= 1
+            assert parts["roundTrip"] == pytest.approx(parts["server"] + parts["transfer"])
+            server_sum = parts["queued"] + parts["decode"] + parts["model"] + parts["answer"]
+            assert server_sum == pytest.approx(parts["server"], rel=1e-6, abs=1e-6)
+            assert 0 <= parts["server"] <= parts["roundTrip"]
+            assert "= server" in page.page.inner_text("#latency")
+            assert "model" in page.page.inner_text("#server-parts")
+            help_text = page.page.text_content("#help") or ""  # folded: text_content, not inner
+            assert "round trip" in help_text and "latency_ms" in help_text
             assert page.errors == []
         finally:
             page.close()

@@ -11,6 +11,7 @@
   const MAX_VIEW_WIDTH = 960;
   const RECONNECT_DELAY_MS = 500;
   const MAX_RECONNECTS = 5;
+  const TIMING_FRAMES = 30; // the latency readout averages this many answered frames
 
   const $ = (id) => document.getElementById(id);
   const video = $("video");
@@ -34,6 +35,9 @@
     inFlight: new Map(), // seq -> time sent (ms)
     latest: null, // the last horizon message
     latencies: [],
+    // Per answered frame: its round trip and the server's parts of it (see updateReadout).
+    frameTimings: [],
+    latencyParts: null,
     answerTimes: [],
     lastError: null,
   };
@@ -112,13 +116,15 @@
         $("model").textContent = message.model ? message.model.preset : "–";
         setStatus(`${message.resumed ? "Resumed" : "Streaming"} (stream ${message.stream_id}).`);
         break;
-      case "horizon":
-        settle(message.seq);
+      case "horizon": {
+        const roundTrip = settle(message.seq);
+        if (roundTrip !== undefined) recordTimings(roundTrip, message);
         page.answered += 1;
         page.latest = message;
         page.answerTimes.push(performance.now());
         updateReadout();
         break;
+      }
       case "dropped":
         settle(message.seq);
         page.dropped += 1;
@@ -143,12 +149,48 @@
     }
   }
 
+  // Returns the frame's round trip in ms (from sending it to its answer), if it was in flight.
   function settle(seq) {
     const sentAt = page.inFlight.get(seq);
-    if (sentAt === undefined) return;
+    if (sentAt === undefined) return undefined;
     page.inFlight.delete(seq);
-    page.latencies.push(performance.now() - sentAt);
+    const roundTrip = performance.now() - sentAt;
+    page.latencies.push(roundTrip);
     if (page.latencies.length > 60) page.latencies.shift();
+    return roundTrip;
+  }
+
+  // The same frame's round trip and server parts, so that the readout's parts add up.
+  function recordTimings(roundTrip, message) {
+    const t = message.timings_ms || {};
+    page.frameTimings.push({
+      roundTrip,
+      server: message.latency_ms,
+      queued: t.queued || 0,
+      decode: t.decode || 0,
+      model: t.model || 0,
+      answer: t.answer || 0,
+    });
+    if (page.frameTimings.length > TIMING_FRAMES) page.frameTimings.shift();
+  }
+
+  // Means over the last TIMING_FRAMES answered frames: means of parts add up to the mean whole.
+  function meanTimings() {
+    const n = page.frameTimings.length;
+    if (!n) return null;
+    const mean = (key) => page.frameTimings.reduce((sum, f) => sum + f[key], 0) / n;
+    const roundTrip = mean("roundTrip");
+    const server = mean("server");
+    return {
+      frames: n,
+      roundTrip,
+      server,
+      transfer: roundTrip - server,
+      queued: mean("queued"),
+      decode: mean("decode"),
+      model: mean("model"),
+      answer: mean("answer"),
+    };
   }
 
   // -- frames -------------------------------------------------------------------------------------
@@ -234,11 +276,15 @@
       $("roll").textContent = `${m.pose.roll_deg >= 0 ? "+" : ""}${m.pose.roll_deg.toFixed(2)}°`;
       $("pitch").textContent = `${m.pose.pitch_deg >= 0 ? "+" : ""}${m.pose.pitch_deg.toFixed(2)}°`;
     }
-    if (page.latencies.length) {
-      const sorted = [...page.latencies].sort((a, b) => a - b);
-      const median = sorted[Math.floor(sorted.length / 2)];
-      const service = m ? ` (model ${m.latency_ms.toFixed(0)} ms)` : "";
-      $("latency").textContent = `${median.toFixed(0)} ms${service}`;
+    const parts = meanTimings();
+    page.latencyParts = parts;
+    if (parts) {
+      const ms = (v) => v.toFixed(0);
+      $("latency").textContent =
+        `${ms(parts.roundTrip)} ms = server ${ms(parts.server)} + network ${ms(parts.transfer)}`;
+      $("server-parts").textContent =
+        `queued ${ms(parts.queued)} + decode ${ms(parts.decode)} + model ${ms(parts.model)}` +
+        ` + answer ${ms(parts.answer)} ms`;
     }
     const now = performance.now();
     page.answerTimes = page.answerTimes.filter((t) => now - t < 2000);
