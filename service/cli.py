@@ -96,7 +96,7 @@ def main(argv: list[str] | None = None) -> int:
     except ValidationError as exc:
         print(f"horizon serve: invalid settings:\n{exc}", file=sys.stderr)
         return 2
-    writer = configure_logging(settings.log_level, settings.log_json)
+    writer = configure_logging(settings.log_level, settings.log_json, capture_native=True)
     try:
         try:
             app = create_app(settings)

@@ -9,12 +9,18 @@ Logging never blocks the event loop: a record is formatted where it is logged an
 queue without waiting (:class:`DroppingQueueHandler`); one daemon thread (:class:`LogWriter`)
 writes the lines to stderr. If nobody reads stderr (a full pipe), only that thread waits; once the
 queue is full further records are dropped and counted, and the service keeps answering.
+
+Native libraries write to file descriptor 2 themselves (libpng's ``libpng error: IDAT: CRC error``
+from a corrupt frame, in a decode thread). With ``capture_native=True`` the writer points fd 2 at a
+pipe of its own, which another daemon thread drains into the same queue (as ``"logger": "stderr"``
+lines), so those writes cannot block either; :meth:`LogWriter.stop` gives fd 2 back.
 """
 
 from __future__ import annotations
 
 import json
 import logging
+import os
 import queue
 import re
 import sys
@@ -86,19 +92,62 @@ class DroppingQueueHandler(logging.Handler):
 
 
 class LogWriter:
-    """The one thread that writes queued log lines to a stream (stderr by default).
+    """The one thread that writes queued log lines to stderr.
 
     Args:
-        stream: where lines go (a blocked write blocks only this thread).
+        stream: where lines go (default: stderr as it was when the writer started). A blocked
+            write blocks only this thread.
         capacity: lines queued at most; more are dropped by :class:`DroppingQueueHandler`.
+        capture_native: also take over file descriptor 2 (see the module docstring).
+        json_lines: how captured native lines are written (JSON objects or plain).
     """
 
-    def __init__(self, stream: IO[str] | None = None, capacity: int = 10_000) -> None:
-        self.stream = stream
+    def __init__(
+        self,
+        stream: IO[str] | None = None,
+        capacity: int = 10_000,
+        capture_native: bool = False,
+        json_lines: bool = True,
+    ) -> None:
         self.lines: queue.Queue[str | None] = queue.Queue(maxsize=capacity)
         self.handler = DroppingQueueHandler(self.lines)
+        self._saved_fd: int | None = None
+        if capture_native and stream is None:
+            sys.stderr.flush()
+            self._saved_fd = os.dup(2)
+            stream = open(self._saved_fd, "w", buffering=1, errors="replace", closefd=False)  # noqa: SIM115
+            read_end, write_end = os.pipe()
+            os.dup2(write_end, 2)
+            os.close(write_end)
+            threading.Thread(
+                target=self._drain_native,
+                args=(read_end, json_lines),
+                name="horizon-log-native",
+                daemon=True,
+            ).start()
+        self.stream = stream
         self._thread = threading.Thread(target=self._write, name="horizon-log-writer", daemon=True)
         self._thread.start()
+
+    def _drain_native(self, fd: int, json_lines: bool) -> None:
+        with open(fd, "rb", buffering=0) as pipe:
+            pending = b""
+            while chunk := pipe.read(65536):
+                *complete, pending = (pending + chunk).split(b"\n")
+                for raw in complete:
+                    text = raw.decode(errors="replace").rstrip()
+                    if not text:
+                        continue
+                    line = (
+                        json.dumps({"ts": _timestamp(time.time()), "level": "warning",
+                                    "logger": "stderr", "message": text})
+                        if json_lines
+                        else text
+                    )  # fmt: skip
+                    try:
+                        self.lines.put_nowait(line)
+                    except queue.Full:
+                        self.handler.dropped += 1
 
     def _write(self) -> None:
         while True:
@@ -113,7 +162,10 @@ class LogWriter:
                 continue
 
     def stop(self, timeout_s: float = 1.0) -> None:
-        """Write what is queued (waiting at most ``timeout_s``), then end the thread."""
+        """Give fd 2 back, write what is queued (waiting at most ``timeout_s``), end the thread."""
+        if self._saved_fd is not None:
+            os.dup2(self._saved_fd, 2)
+            self._saved_fd = None
         try:
             self.lines.put(None, timeout=timeout_s)
         except queue.Full:
@@ -121,18 +173,32 @@ class LogWriter:
         self._thread.join(timeout_s)
 
 
+def _timestamp(created: float) -> str:
+    return (
+        time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(created))
+        + f".{int(created * 1000) % 1000:03d}Z"
+    )
+
+
 _writer: LogWriter | None = None
 
 
-def configure_logging(level: str = "info", json_lines: bool = True) -> LogWriter:
+def configure_logging(
+    level: str = "info", json_lines: bool = True, capture_native: bool = False
+) -> LogWriter:
     """Send ``service``/``uvicorn`` logs to stderr through one writer thread, as JSON lines when asked.
+
+    Args:
+        level: the loggers' level.
+        json_lines: one JSON object per line (else plain text).
+        capture_native: route file descriptor 2 through the writer too (``horizon serve`` does).
 
     Returns the :class:`LogWriter` (a second call replaces the first's).
     """
     global _writer
     if _writer is not None:
         _writer.stop(0.1)
-    writer = _writer = LogWriter()
+    writer = _writer = LogWriter(capture_native=capture_native, json_lines=json_lines)
     handler = writer.handler
     handler.addFilter(RedactTokens())
     if json_lines:

@@ -233,13 +233,16 @@ def test_logging_never_blocks_when_nobody_reads_stderr(toy_models: dict[str, Pat
         while not port_probe._ready():
             assert process.poll() is None and time.monotonic() < deadline
             time.sleep(0.1)
-        # Each bad frame logs a line (~250 bytes): far more than a pipe holds (64 KiB here).
+        # Each bad frame logs a line (~250 bytes): far more than a pipe holds (64 KiB here). The
+        # corrupt PNGs pass the header check and make libpng itself write to fd 2 while decoding.
+        corrupt = bytearray(encode(random_frames(1, 64, 48, seed=66)[0]))
+        corrupt[60:80] = b"\xff" * 20
         for _ in range(25):
             with RawWebsocket(port_probe.port) as raw:
                 raw.send_text({"type": "start"})
                 raw.receive_text()
-                for _ in range(20):
-                    raw.send_binary(b"not an image " * 20)
+                for index in range(20):
+                    raw.send_binary(bytes(corrupt) if index % 2 else b"not an image " * 20)
                     assert raw.receive_text()["code"] == "bad_image"
         queued = fcntl.ioctl(process.stderr.fileno(), termios.FIONREAD, b"\0\0\0\0")
         assert int.from_bytes(queued, "little") >= 60_000, "stderr's pipe should be full"
