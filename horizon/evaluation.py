@@ -11,7 +11,8 @@ maximum horizon error ``L_e`` of :func:`horizon.geometry.max_horizon_error` ther
 ``single``           the single-frame twin (``--single``), and ``single_smoothed``;
 ``training_mean``    the mean training horizon (:class:`horizon.baselines.TrainingMean`);
 ``mount_prior``      a level horizon through the principal point;
-``vp``               the ``lu-vp-detect`` vanishing-point baseline (``--vp``).
+``vp``               the ``lu-vp-detect`` vanishing-point baseline (``--vp``);
+``compare:NAME``     any further model files (``--compare NAME=PATH``), e.g. an earlier default.
 
 Outputs in ``--out``: ``metrics.json``, ``table.md``, ``per_frame.csv``, ``cumulative.png`` and
 ``trajectories/<sequence>.png``.
@@ -260,6 +261,7 @@ def evaluate_methods(
     seed: int = 0,
     sources: dict[str, str | None] | None = None,
     cache_dir: str | Path | None = None,
+    compare: dict[str, Predictor] | None = None,
 ) -> dict[str, Any]:
     """Run the model and every baseline on ``data`` and write the outputs into ``out``.
 
@@ -274,6 +276,7 @@ def evaluate_methods(
         sources: file names recorded in ``metrics.json`` (``model``, ``single``).
         cache_dir: keep each model file's predictions here and reuse them while the file is
             unchanged (so the twin can be evaluated while the main model still trains).
+        compare: further models by display name, each a row ``compare:NAME`` (unsmoothed).
 
     Returns:
         The ``metrics.json`` document.
@@ -291,6 +294,10 @@ def evaluate_methods(
         results["single"], results["single_smoothed"], timing["single"] = _predict_model(
             single, data, smoothed=True, cache_dir=cache
         )
+    for other_name, other in (compare or {}).items():
+        results[f"compare:{other_name}"], _, timing[other_name] = _predict_model(
+            other, data, smoothed=False, cache_dir=cache
+        )
     if train_mean is not None:
         mean = train_mean
         results["training_mean"] = _baseline(
@@ -306,7 +313,9 @@ def evaluate_methods(
         vp_failures = detector.failures
 
     labels = {
-        key: METHOD_LABELS[key].format(
+        key: key.partition(":")[2]
+        if key.startswith("compare:")
+        else METHOD_LABELS[key].format(
             name=name or model.name,
             single=single_name or (single.name if single is not None else "single"),
         )
@@ -348,6 +357,12 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
     :func:`evaluate_methods`."""
     model = load_predictor(args.model)
     single = load_predictor(args.single) if args.single else None
+    compare: dict[str, Predictor] = {}
+    for item in args.compare:
+        other_name, sep, path = item.partition("=")
+        if not sep or not other_name or not path:
+            raise EvaluationError(f"--compare takes NAME=PATH, got {item!r}")
+        compare[other_name] = load_predictor(path)
     return evaluate_methods(
         args.data,
         model,
@@ -362,6 +377,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         seed=args.seed,
         sources={"model": str(args.model), "single": str(args.single) if args.single else None},
         cache_dir=args.prediction_cache,
+        compare=compare,
     )
 
 
@@ -504,6 +520,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--prediction-cache",
         help="folder keeping each model file's predictions for reuse while the file is unchanged",
+    )
+    parser.add_argument(
+        "--compare",
+        nargs="*",
+        default=[],
+        metavar="NAME=PATH",
+        help="further model files (.pt or .onnx), one table row each (e.g. an earlier default)",
     )
     parser.add_argument("--threads", type=int, default=0, help="torch threads (0: default)")
     return parser

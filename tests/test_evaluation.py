@@ -198,6 +198,35 @@ def test_the_cli_evaluates_a_checkpoint(pitch_data: Path, tmp_path: Path) -> Non
     )
 
 
+def test_compared_models_get_their_own_rows(pitch_data: Path, tmp_path: Path) -> None:
+    from horizon.models import create_model, save_checkpoint
+
+    def checkpoint(name: str, seed: int) -> Path:
+        torch = pytest.importorskip("torch")
+        torch.manual_seed(seed)
+        model = create_model(
+            "tchl_resnet18",
+            input_width=64,
+            input_height=32,
+            hidden=8,
+            head_hidden=16,
+            init="random",
+        )
+        return save_checkpoint(tmp_path / name, model)
+
+    main, other = checkpoint("main.pt", 0), checkpoint("other.pt", 1)
+    out = tmp_path / "eval"
+    args = ["--model", str(main), "--data", str(pitch_data), "--out", str(out), "--max-plots", "0"]
+    assert evaluation.main([*args, "--compare", f"stage 1={other}", f"again={main}"]) == 0
+    doc = json.loads((out / "metrics.json").read_text())
+    assert doc["labels"]["compare:stage 1"] == "stage 1"
+    assert "| stage 1 |" in (out / "table.md").read_text()
+    # the same file as the main model gives the main model's numbers exactly
+    assert doc["methods"]["compare:again"] == doc["methods"]["model"]
+    assert doc["methods"]["compare:stage 1"] != doc["methods"]["model"]
+    assert evaluation.main([*args, "--compare", "no-equals-sign"]) == 1
+
+
 def test_onnx_and_torch_give_the_same_metrics(pitch_data: Path, tmp_path: Path) -> None:
     export = pytest.importorskip(
         "model_export.onnx_export", reason="the ONNX exporter is not there"

@@ -1,6 +1,6 @@
-"""Summarise docs/results/<set>/metrics.json into docs/results/README.md, with issue 11's checks.
+"""Summarise docs/results/<set>/metrics.json into docs/results/README.md, with issue 15's checks.
 
-Run by evaluate_default.sh after the evaluations; reads only the metrics files it finds.
+Run by evaluate_campaign.sh after the evaluations; reads only the metrics files it finds.
 """
 
 from __future__ import annotations
@@ -10,21 +10,35 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 SETS = [
-    ("synth_test", "held-out synthetic test sequences"),
+    ("odometry04", "KITTI odometry 04 as recorded, another mount (validation)"),
+    ("odometry04_remount", "KITTI odometry 04 re-mounted (validation)"),
+    ("synth_val", "synthetic validation sequences (validation)"),
     ("kitti0005", "KITTI 0005 as recorded (paper format)"),
     ("kitti0005_remount", "KITTI 0005 re-mounted (paper format)"),
-    ("yud_test", "York Urban test half"),
     ("kitti0005_16x9", "KITTI 0005 as recorded, 16:9 crop"),
     ("kitti0005_remount_16x9", "KITTI 0005 re-mounted, 16:9 crop"),
+    ("yud_test", "York Urban test half"),
+    ("synth_test", "held-out synthetic test sequences"),
 ]
+STAGE1 = "compare:stage-1 default"
 ORDER = [
     "model",
     "model_smoothed",
     "single",
     "single_smoothed",
+    STAGE1,
     "training_mean",
     "mount_prior",
     "vp",
+]
+# Issue 15's must-show sets: real video, the other mount (validation) and drive 0005 (test).
+REAL_VIDEO = [
+    "odometry04",
+    "odometry04_remount",
+    "kitti0005",
+    "kitti0005_remount",
+    "kitti0005_16x9",
+    "kitti0005_remount_16x9",
 ]
 
 
@@ -73,36 +87,30 @@ def main() -> None:
         "",
         "Each folder holds `horizon evaluate`'s output: `metrics.json`, `table.md` (the full table,",
         "with the paper-code AUC and per-size rows), `cumulative.png` and `trajectories/`.",
-        "Regenerate with `docs/results/evaluate_default.sh`.",
+        "Regenerate with `docs/results/evaluate_campaign.sh`.",
         "",
     ]
     for name, title in SETS:
         if name in docs:
             lines += [f"## {title} (`{name}/`)", "", *_table(docs[name]), ""]
-    checks = [
-        ("synth_test", "model", ">", "single", "auc_horizon"),
-        ("synth_test", "model", "<", "single", "atv"),
-        ("synth_test", "model", ">", "training_mean", "auc_horizon"),
-        ("synth_test", "single", ">", "training_mean", "auc_horizon"),
-    ]
-    for name in ("kitti0005", "kitti0005_remount", "yud_test"):
+    checks = []
+    for name in REAL_VIDEO:
         checks += [
-            (name, "model", ">", "training_mean", "auc_horizon"),
-            (name, "model", ">", "vp", "auc_horizon"),
+            (name, "model", ">", baseline, "auc_horizon")
+            for baseline in ("training_mean", "mount_prior", "vp", STAGE1)
         ]
-    checks += [
-        ("kitti0005_remount", "model", ">", "mount_prior", "auc_horizon"),
-        ("yud_test", "model", ">", "mount_prior", "auc_horizon"),
-        ("kitti0005", "model", ">", "mount_prior", "auc_horizon"),
-        ("kitti0005", "model_smoothed", "<", "single", "atv"),
-        ("kitti0005_remount", "model_smoothed", "<", "single", "atv"),
-    ]
+    for name in REAL_VIDEO:
+        checks += [
+            (name, "model", ">", "single", "auc_horizon"),
+            (name, "model", "<", "single", "atv"),
+            (name, "model_smoothed", "<", "model", "atv"),
+        ]
     results = [c for c in (_check(docs, *args) for args in checks) if c]
-    lines += ["## Issue 11's checks", "", *results, ""]
+    lines += ["## Issue 15's checks (AUC, A_TV)", "", *results, ""]
     lines += [
-        "York Urban images are single frames (one-frame sequences), so every method's A_TV there",
-        "is 0 and the smoothing check is not applicable; drive 0005 as recorded is listed against",
-        "the mount prior to report the gap, which the issue expects to be hard to close.",
+        "The validation sets chose the shipped checkpoints (docs/results/campaign.md); the other",
+        "sets were evaluated after the choice. York Urban images are single frames, so A_TV is 0",
+        "there for every method.",
         "",
     ]
     (HERE / "README.md").write_text("\n".join(lines))

@@ -1,0 +1,41 @@
+#!/bin/bash
+# Evaluates the shipped default (models/default.onnx), its twin (models/single.onnx) and the
+# stage-1 default (the model shipped before issue 15, runs/stage1/default.onnx, taken from git by
+# this script) against the baselines on the validation and report-only sets of
+# docs/results/campaign.md, then writes docs/results/README.md (summary.py). ~15 min on 2 cores.
+#   MODEL=... SINGLE=... STAGE1=... THREADS=2 docs/results/evaluate_campaign.sh
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+MODEL=${MODEL:-models/default.onnx}
+SINGLE=${SINGLE:-models/single.onnx}
+STAGE1=${STAGE1:-runs/stage1/default.onnx}
+if [ ! -f "$STAGE1" ]; then
+  mkdir -p "$(dirname "$STAGE1")"
+  git show 36fa1ba:models/default.onnx > "$STAGE1"  # the default shipped before issue 15
+fi
+K=data_cache/kitti/original O=data_cache/odometry/original
+MEAN="data_cache/synth_train $K/2011_09_26_drive_0009 $K/2011_09_26_drive_0013 $O/odometry_06_image_0 data_cache/yud/train"
+EVAL=(.venv/bin/horizon evaluate --model "$MODEL" --single "$SINGLE" --name tchl_effnet
+      --single-name single_effnet --compare "stage-1 default=$STAGE1" --train-mean-from $MEAN
+      --vp --prediction-cache runs/prediction_cache --max-plots 3 --threads "${THREADS:-2}")
+R=docs/results
+# validation (the selection rule's sets)
+"${EVAL[@]}" --data data_cache/odometry/paper/odometry_04_image_2 --out $R/odometry04 \
+    --title "KITTI odometry 04 as recorded (another mount; validation)"
+"${EVAL[@]}" --data data_cache/odometry04_remount_paper --out $R/odometry04_remount \
+    --title "KITTI odometry 04 re-mounted, 6 x 51 frames (validation)"
+"${EVAL[@]}" --data data_cache/synth_val --out $R/synth_val --title "Synthetic validation (4 x 48)"
+# report only
+"${EVAL[@]}" --data data_cache/kitti/paper/2011_09_26_drive_0005 --out $R/kitti0005 \
+    --title "KITTI drive 0005, frames 0-49, as recorded (paper format, 625x190)"
+"${EVAL[@]}" --data data_cache/kitti0005_remount_paper --out $R/kitti0005_remount \
+    --title "KITTI drive 0005 re-mounted: 6 fixed mount errors up to ±8° + drift (625x190)"
+"${EVAL[@]}" --data ${K}_16x9/2011_09_26_drive_0005 --out $R/kitti0005_16x9 \
+    --title "KITTI drive 0005 seen by a 16:9 camera (667x375 crop)"
+"${EVAL[@]}" --data data_cache/kitti0005_remount_16x9 --out $R/kitti0005_remount_16x9 \
+    --title "KITTI drive 0005 re-mounted, 16:9 crop (667x375)"
+"${EVAL[@]}" --data data_cache/yud/test --out $R/yud_test --title "York Urban test half (51 images, 640x480)"
+"${EVAL[@]}" --data data_cache/synth_test --out $R/synth_test \
+    --title "Held-out synthetic test sequences (24 x 64, 621x188 and 640x360)"
+rm -f $R/synth_test/per_frame.csv  # 1,536 rows: regenerate rather than commit
+.venv/bin/python $R/summary.py
