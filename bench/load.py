@@ -93,10 +93,18 @@ def load_frames(count: int, quality: int) -> tuple[list[bytes], str]:
 
 # -- the engine alone --------------------------------------------------------------------------------
 def engine_best(
-    model: Path, threads: int, batches: tuple[int, ...] = (1, 2, 4, 8), seconds: float = 1.5
+    model: Path,
+    threads: int,
+    batches: tuple[int, ...] = (1, 2, 4, 8),
+    seconds: float = 1.5,
+    engine: Engine | None = None,
 ) -> dict[str, Any]:
-    """Frames/s of :class:`Engine` alone at each batch size (best call of each; best batch wins)."""
-    engine = Engine(model, intra_op_threads=threads)
+    """Frames/s of :class:`Engine` alone at each batch size (best call of each; best batch wins).
+
+    Also the CPU milliseconds this process spent per frame (all onnxruntime threads), the figure
+    to hold the server's CPU per answered frame against.
+    """
+    engine = engine or Engine(model, intra_op_threads=threads)
     meta = engine.metadata
     rng = np.random.default_rng(1)
     image = rng.integers(0, 256, (meta.input_height, meta.input_width, 3), dtype=np.uint8)
@@ -106,12 +114,14 @@ def engine_best(
         images = [image] * batch
         engine.run(images, states)  # warm up
         times: list[float] = []
+        cpu_start = time.process_time()
         deadline = time.perf_counter() + seconds
-        while time.perf_counter() < deadline or len(times) < 5:
+        while time.perf_counter() < deadline or len(times) < 3:
             start = time.perf_counter()
             results = engine.run(images, states)
             times.append(time.perf_counter() - start)
             states = [r.state for r in results]
+        cpu = time.process_time() - cpu_start
         best, median = min(times), statistics.median(times)
         per_batch[str(batch)] = {
             "ms_per_call_best": best * 1e3,
@@ -119,6 +129,7 @@ def engine_best(
             "ms_per_frame_median": median * 1e3 / batch,
             "fps_best": batch / best,
             "fps_median": batch / median,
+            "cpu_ms_per_frame": cpu * 1e3 / (batch * len(times)),
         }
     best_batch = max(per_batch, key=lambda b: per_batch[b]["fps_best"])
     return {
@@ -126,7 +137,30 @@ def engine_best(
         "best_batch": int(best_batch),
         "best_fps": per_batch[best_batch]["fps_best"],
         "batch1_ms": per_batch["1"]["ms_per_frame_best"],
+        "cpu_ms_per_frame_best_batch": per_batch[best_batch]["cpu_ms_per_frame"],
+        "load_average": os.getloadavg(),
     }
+
+
+def server_counters(url: str) -> dict[str, float]:
+    """Batch-size and model-call sums from the server's ``/metrics``."""
+    import urllib.request
+
+    http = url.replace("ws://", "http://").replace("wss://", "https://").rsplit("/v1/", 1)[0]
+    with urllib.request.urlopen(http + "/metrics", timeout=10) as response:
+        text = response.read().decode()
+    wanted = (
+        "horizon_batch_size_sum",
+        "horizon_batch_size_count",
+        "horizon_inference_seconds_sum",
+        "horizon_inference_seconds_count",
+    )
+    values: dict[str, float] = {}
+    for line in text.splitlines():
+        name, _, value = line.partition(" ")
+        if name in wanted:
+            values[name] = float(value)
+    return values
 
 
 # -- the server process ------------------------------------------------------------------------------
@@ -253,6 +287,7 @@ async def run_case(
             rss.append((time.perf_counter() - case_start, rss_mib(pid)))
             await asyncio.sleep(0.5)
 
+    counters_before = server_counters(url)
     sampler = asyncio.create_task(sample_rss())
     await asyncio.gather(
         *(
@@ -265,6 +300,12 @@ async def run_case(
     await sampler
     server_cpu = cpu_seconds(pid) - server_cpu_before if pid and server_cpu_before else None
     client_cpu = time.process_time() - client_cpu_before
+    counters = server_counters(url)
+    calls = counters["horizon_batch_size_count"] - counters_before["horizon_batch_size_count"]
+    batched = counters["horizon_batch_size_sum"] - counters_before["horizon_batch_size_sum"]
+    model_s = (
+        counters["horizon_inference_seconds_sum"] - counters_before["horizon_inference_seconds_sum"]
+    )
     latencies = [v for log in logs for v in log.latencies_ms]
     answered = sum(log.answered for log in logs)
     dropped = sum(log.dropped for log in logs)
@@ -295,6 +336,9 @@ async def run_case(
         "server_cpu_s_per_answered": server_cpu / answered if server_cpu and answered else None,
         "server_cpu_cores": server_cpu / elapsed if server_cpu else None,
         "client_cpu_cores": client_cpu / elapsed,
+        "model_calls": calls,
+        "mean_batch": batched / calls if calls else None,
+        "model_ms_per_call": 1e3 * model_s / calls if calls else None,
         "load_average_before": load_before,
         "load_average_after": os.getloadavg(),
         "rss_mib": rss,
@@ -308,28 +352,30 @@ async def run_case(
 
 # -- report ------------------------------------------------------------------------------------------
 def table(results: dict[str, Any]) -> str:
-    engine = results["engine"]["best_fps"]
+    """The markdown table of a run (one row per variant and stream count)."""
+
+    def number(value: float | None, digits: int = 1) -> str:
+        return "-" if value is None else f"{value:.{digits}f}"
+
     rows = [
-        "| variant | streams x Hz | answered frames/s | x engine best | dropped | errors | latency p50 / p95 / "
-        "p99 ms | server CPU ms/frame | server cores | load avg |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| variant | streams x Hz | answered frames/s | x engine beside | dropped | errors | "
+        "latency p50 / p95 / p99 ms | server CPU ms/frame | engine CPU ms/frame | mean batch | "
+        "load avg |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for case in results["cases"]:
         lat = case["latency_ms"]
+        beside = case.get("engine_beside") or {}
         cpu = case["server_cpu_s_per_answered"]
         lat_text = f"{lat['p50']:.0f} / {lat['p95']:.0f} / {lat['p99']:.0f}" if lat["p50"] else "-"
         rows.append(
-            f"| {case['variant']} | {case['streams']} x {case['rate_hz']:g} | "
-            f"{case['answered_fps']:.1f} | "
-            f"{case['answered_fps'] / engine:.2f} | {case['dropped']} of {case['sent']} "
-            f"({100 * case['dropped_fraction']:.1f} %) | {case['errors']} | {lat_text} | "
-            f"{cpu * 1e3:.1f} | {case['server_cpu_cores']:.2f} | "
-            f"{case['load_average_before'][0]:.1f} |"
-            if cpu
-            else f"| {case['variant']} | {case['streams']} x {case['rate_hz']:g} | "
-            f"{case['answered_fps']:.1f} | "
-            f"{case['answered_fps'] / engine:.2f} | {case['dropped']} | {case['errors']} | "
-            f"{lat_text} | - | - | {case['load_average_before'][0]:.1f} |"
+            f"| {case['variant'] or '-'} | {case['streams']} x {case['rate_hz']:g} | "
+            f"{case['answered_fps']:.1f} | {number(case.get('x_engine_beside'), 2)} "
+            f"(of {number(beside.get('best_fps'), 0)}) | "
+            f"{case['dropped']} of {case['sent']} ({100 * case['dropped_fraction']:.1f} %) | "
+            f"{case['errors']} | {lat_text} | {number(cpu * 1e3 if cpu else None)} | "
+            f"{number(beside.get('cpu_ms_per_frame_best_batch'))} | "
+            f"{number(case['mean_batch'], 2)} | {case['load_average_before'][0]:.1f} |"
         )
     return "\n".join(rows)
 
@@ -387,7 +433,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         action="append",
         default=[],
         help="NAME:KEY=VALUE,KEY=VALUE: one more server with these settings on top of --env; "
-        "the variants' servers run side by side and take turns at each stream count",
+        "the variants' servers run side by side and take turns at each stream count; the key "
+        "CHECKOUT=DIR runs that variant's service from another checkout (a before/after run)",
     )
     parser.add_argument("--no-engine", action="store_true", help="skip the engine timing")
     parser.add_argument("--json", type=Path)
@@ -417,15 +464,40 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         variants[name] = {**env, **dict(p.split("=", 1) for p in pairs.split(",") if p)}
     results["variants"] = variants
 
+    # The engine's own best: onnxruntime with and without spinning (the server runs without).
+    bench_engines = (
+        []
+        if args.no_engine
+        else [
+            Engine(args.model, intra_op_threads=args.threads, intra_op_spinning=spin)
+            for spin in (True, False)
+        ]
+    )
+
+    def engine_beside() -> dict[str, Any] | None:
+        if not bench_engines:
+            return None
+        runs = [engine_best(args.model, args.threads, (1, 8), 0.6, e) for e in bench_engines]
+        best = max(runs, key=lambda r: r["best_fps"])
+        return {
+            **best,
+            "batch1_ms": min(r["batch1_ms"] for r in runs),
+            "spinning": [r["best_fps"] for r in runs],
+        }
+
     async def all_cases(servers: dict[str, tuple[str, int | None]]) -> None:
         for url, _ in servers.values():
             await run_case(url, frames, 1, args.rate, 2.0, args.drop_policy, None)  # warm up
         for streams in args.streams:
             for name, (url, pid) in servers.items():
+                beside = engine_beside()
                 case = await run_case(
                     url, frames, streams, args.rate, args.seconds, args.drop_policy, pid
                 )
                 case["variant"] = name
+                case["engine_beside"] = beside
+                if beside:
+                    case["x_engine_beside"] = case["answered_fps"] / beside["best_fps"]
                 results["cases"].append(case)
                 lat = case["latency_ms"]
                 print(
@@ -435,7 +507,15 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                     f"unanswered {case['unanswered']}, p50/p95/p99 "
                     f"{lat['p50'] or 0:.0f}/{lat['p95'] or 0:.0f}/{lat['p99'] or 0:.0f} ms, "
                     f"server CPU {1e3 * (case['server_cpu_s_per_answered'] or 0):.1f} ms/frame, "
-                    f"load {case['load_average_before'][0]:.1f}",
+                    f"load {case['load_average_before'][0]:.1f}, mean batch "
+                    f"{case['mean_batch'] or 0:.2f}"
+                    + (
+                        f", engine beside {beside['best_fps']:.0f} frames/s "
+                        f"(b1 {beside['batch1_ms']:.1f} ms, "
+                        f"{beside['cpu_ms_per_frame_best_batch']:.1f} CPU ms/frame)"
+                        if beside
+                        else ""
+                    ),
                     flush=True,
                 )
 
@@ -446,8 +526,16 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             servers: dict[str, tuple[str, int | None]] = {}
             for name, settings in variants.items():
                 log = REPO / "runs" / "load" / f"server-{os.getpid()}-{name or 'default'}.log"
+                settings = dict(settings)
+                checkout = settings.pop("CHECKOUT", None)
                 service = stack.enter_context(
-                    ServiceProcess(args.model, settings, log_path=log, threads=args.threads)
+                    ServiceProcess(
+                        args.model.resolve(),
+                        settings,
+                        log_path=log,
+                        threads=args.threads,
+                        cwd=checkout,
+                    )
                 )
                 assert service.process is not None
                 servers[name] = (service.ws_url, service.process.pid)

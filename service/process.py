@@ -45,6 +45,8 @@ class ServiceProcess:
         log_path: where the service's output goes (default: a temporary file, deleted on stop).
         threads: onnxruntime intra-op threads (0: the service's default).
         ready_timeout_s: how long to wait for ``/readyz``.
+        cwd: where the command runs (default: here); ``bench/load.py`` points it at another
+            checkout to compare two versions of the service side by side.
     """
 
     def __init__(
@@ -55,6 +57,7 @@ class ServiceProcess:
         log_path: str | os.PathLike[str] | None = None,
         threads: int = 0,
         ready_timeout_s: float = 90.0,
+        cwd: str | os.PathLike[str] | None = None,
     ) -> None:
         self.model = Path(model)
         self.port = free_port()
@@ -64,6 +67,7 @@ class ServiceProcess:
         self.environment.update(env or {})
         self.log_path = Path(log_path) if log_path is not None else None
         self.ready_timeout_s = ready_timeout_s
+        self.cwd = cwd
         self.process: subprocess.Popen[bytes] | None = None
         self._temporary_log: Path | None = None
 
@@ -96,7 +100,11 @@ class ServiceProcess:
         log_path.parent.mkdir(parents=True, exist_ok=True)
         with log_path.open("wb") as log_file:
             self.process = subprocess.Popen(
-                self.command, env=self.environment, stdout=log_file, stderr=subprocess.STDOUT
+                self.command,
+                env=self.environment,
+                stdout=log_file,
+                stderr=subprocess.STDOUT,
+                cwd=self.cwd,
             )
         deadline = time.monotonic() + self.ready_timeout_s
         while time.monotonic() < deadline:

@@ -44,9 +44,9 @@ class Settings(BaseSettings):
 
     # -- micro-batching (cross-stream; see bench/service.py for the default) ----------------------
     micro_batching: bool = Field(
-        default=True,
-        description="run several streams' next frames in one model call (bench/service.py: "
-        "+8 % frames/s at 4 streams, +23 % at 8, equal at 1)",
+        default=False,
+        description="run several streams' next frames in one model call; off by default: with "
+        "the real model on 2 shared cores bench/load.py measured it no faster (docs/load.md)",
     )
     max_batch_size: int = Field(default=8, ge=1, description="largest micro-batch")
     batch_wait_ms: float = Field(

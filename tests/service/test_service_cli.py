@@ -29,13 +29,13 @@ REPO = Path(__file__).resolve().parents[2]
 def test_settings_from_the_environment(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("HORIZON_API_KEYS", "a, b,,c")
     monkeypatch.setenv("HORIZON_MAX_STREAMS", "3")
-    monkeypatch.setenv("HORIZON_MICRO_BATCHING", "false")
+    monkeypatch.setenv("HORIZON_MICRO_BATCHING", "true")
     monkeypatch.setenv("HORIZON_DROP_POLICY", "none")
     settings = Settings()
     assert settings.api_keys == ["a", "b", "c"]
     assert (settings.max_streams, settings.micro_batching, settings.drop_policy) == (
         3,
-        False,
+        True,  # the default is off
         "none",
     )
     assert Settings(max_streams=5).max_streams == 5  # arguments beat the environment
