@@ -199,3 +199,21 @@ def test_init_from_starts_a_second_stage_from_the_weights_with_a_fresh_schedule(
     )
     with pytest.raises(training.TrainingError, match="hidden=16"):
         training.main(wider)
+
+
+def test_the_budget_shortens_the_plan_only_when_the_rest_would_not_fit() -> None:
+    # 3 epochs done in 300 s (100 s each), 10 planned, 600 s budget: 3 more fit, so 6 in all.
+    assert training.epochs_that_fit(300.0, 3, 10, 600.0) == 6
+    assert training.epochs_that_fit(300.0, 3, 6, 600.0) is None  # the plan already fits
+    assert training.epochs_that_fit(300.0, 3, 10, 0.0) is None  # no budget
+    assert training.epochs_that_fit(0.0, 0, 10, 600.0) is None  # nothing measured yet
+    # over budget already: one more epoch, so the cosine still ends
+    assert training.epochs_that_fit(900.0, 3, 10, 600.0) == 4
+
+
+def test_stop_reasons() -> None:
+    assert training.stop_reason(False, 10, 50.0) is None
+    assert training.stop_reason(True, 10, 50.0) == "a stop signal"
+    assert training.stop_reason(False, 10, 50.0, max_steps=10) == "--max-steps 10"
+    assert training.stop_reason(False, 10, 61.0, max_minutes=1.0) == "--max-minutes 1.0"
+    assert training.stop_reason(False, 9, 59.0, max_steps=10, max_minutes=1.0) is None

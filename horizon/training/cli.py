@@ -1,0 +1,121 @@
+"""``horizon train``'s command line: the parser and ``main`` (SIGTERM and Ctrl-C stop resumably)."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+from typing import Any
+
+from horizon.losses import AdaptiveLoss
+from horizon.training.trainer import Trainer
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="horizon train",
+        description="Train a model preset on clips of one or more datasets (resumable).",
+    )
+    parser.add_argument("--preset", required=True, help="model preset (see 'horizon models')")
+    parser.add_argument(
+        "--data",
+        nargs="+",
+        required=True,
+        metavar="SPEC",
+        help="PATH[:weight] or rotate:PATH[:weight]",
+    )
+    parser.add_argument("--val", nargs="*", default=[], metavar="SPEC", help="validation datasets")
+    parser.add_argument("--val-max-sequences", type=int, default=0, help="per spec; 0 = all")
+    parser.add_argument("--epochs", type=int, required=True)
+    parser.add_argument("--out", required=True, help="run folder (checkpoints and logs)")
+    parser.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
+    parser.add_argument(
+        "--init-from",
+        metavar="CKPT",
+        help="start from this checkpoint's weights (same preset) with a fresh optimizer, "
+        "learning-rate schedule and loss blend: a second training stage",
+    )
+    parser.add_argument("--batch-sequences", type=int, default=4, help="clips per batch (B)")
+    parser.add_argument("--clip-length", type=int, default=8, help="frames per clip (S)")
+    parser.add_argument("--clips-per-epoch", type=int, default=None, help="default: the dataset's")
+    parser.add_argument(
+        "--lr", type=float, default=0.0, help="peak learning rate (default: 0.1 x B*S/128)"
+    )
+    parser.add_argument("--warmup-steps", type=int, default=0, help="linear warm-up steps")
+    parser.add_argument(
+        "--optimizer",
+        choices=("sgd", "adamw"),
+        default="sgd",
+        help="sgd: the paper's (momentum 0.9); adamw: for short fine-tuning runs",
+    )
+    parser.add_argument("--weight-decay", type=float, default=1e-4)
+    parser.add_argument("--clip-grad", type=float, default=0.0, help="max grad norm (0 = off)")
+    parser.add_argument("--loss", choices=AdaptiveLoss.MODES, default="adaptive")
+    parser.add_argument(
+        "--bn",
+        choices=("train", "freeze"),
+        default="train",
+        help="backbone BatchNorm: 'freeze' keeps its running statistics (for pretrained trunks)",
+    )
+    parser.add_argument(
+        "--model-option", nargs="*", default=[], metavar="KEY=VALUE", help="preset overrides"
+    )
+    parser.add_argument(
+        "--freeze-prefix",
+        nargs="*",
+        default=[],
+        metavar="NAME",
+        help="freeze parameters whose names start with these (e.g. backbone._conv_stem)",
+    )
+    parser.add_argument(
+        "--channels-last",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="channels-last memory format (faster convolutions on CPU)",
+    )
+    parser.add_argument("--no-augment", action="store_true")
+    parser.add_argument("--workers", type=int, default=1, help="data-loading worker processes")
+    parser.add_argument(
+        "--cache-mb", type=float, default=512.0, help="decoded-frame cache per process (MB)"
+    )
+    parser.add_argument(
+        "--preload", action="store_true", help="decode frames into the cache before workers fork"
+    )
+    parser.add_argument("--prefetch", type=int, default=4, help="batches prefetched per worker")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=0, help="torch threads (0: all cores)")
+    parser.add_argument("--device", default=None, help="cpu or cuda (default: cuda if present)")
+    parser.add_argument("--max-minutes", type=float, default=0.0, help="stop (resumably) after")
+    parser.add_argument(
+        "--fit-minutes",
+        type=float,
+        default=0.0,
+        help="shorten the planned epochs at epoch ends so the whole schedule ends within this",
+    )
+    parser.add_argument("--max-steps", type=int, default=0, help="stop (resumably) at this step")
+    parser.add_argument("--checkpoint-minutes", type=float, default=5.0, help="mid-epoch saves")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    return parser
+
+
+def main(argv: list[str]) -> int:
+    args = build_parser().parse_args(argv)
+    trainer = Trainer(args)
+
+    def request_stop(signum: int, _frame: Any) -> None:
+        trainer.stop_requested = True
+        trainer.log(f"signal {signum}: stopping after this step")
+
+    previous = signal.signal(signal.SIGTERM, request_stop)
+    try:
+        finished = trainer.run()
+    except KeyboardInterrupt:
+        trainer.save_last()
+        trainer.log("interrupted; last.pt saved, resume with --resume")
+        return 130
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    if finished:
+        trainer.log(
+            f"done: {trainer.epoch} epochs, {trainer.global_step} steps, {trainer.elapsed():.0f} s"
+        )
+    return 0

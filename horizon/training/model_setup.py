@@ -1,0 +1,55 @@
+"""What is trained: preset overrides, BatchNorm modes and frozen parameters."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from typing import Any
+
+import torch
+
+from horizon.models import HorizonNet
+from horizon.training.errors import TrainingError
+
+
+def parse_model_options(options: Sequence[str]) -> dict[str, Any]:
+    """``KEY=VALUE`` pairs (JSON values where they parse, else strings) for ``create_model``."""
+    out: dict[str, Any] = {}
+    for option in options:
+        key, sep, value = option.partition("=")
+        if not sep or not key:
+            raise TrainingError(f"--model-option {option!r}: expected KEY=VALUE")
+        try:
+            out[key] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key] = value
+    return out
+
+
+def set_batchnorm_mode(model: HorizonNet, mode: str) -> None:
+    """Put BatchNorm layers that must not update their statistics into eval mode.
+
+    ``freeze``: every backbone BatchNorm uses its (ImageNet) running statistics; its affine weights
+    still train unless frozen. Clips of consecutive frames make poor batch statistics, and a
+    pretrained backbone's are better. ``train``: normal BatchNorm. Either way, a BatchNorm whose
+    parameters are frozen (``--freeze-prefix``) keeps its statistics too.
+    """
+    for name, module in model.named_modules():
+        if not isinstance(module, torch.nn.modules.batchnorm._BatchNorm):
+            continue
+        frozen = module.weight is not None and not module.weight.requires_grad
+        if frozen or (mode == "freeze" and name.startswith("backbone.")):
+            module.eval()
+
+
+def freeze_parameters(model: HorizonNet, prefixes: Sequence[str]) -> int:
+    """Stop training the parameters whose names start with any prefix (e.g. the high-resolution
+    early backbone stages, whose backward pass is the costliest); returns how many were frozen."""
+    count = 0
+    for name, parameter in model.named_parameters():
+        if any(name.startswith(prefix) for prefix in prefixes):
+            parameter.requires_grad_(False)
+            count += parameter.numel()
+    if prefixes and not count:
+        raise TrainingError(f"--freeze-prefix {list(prefixes)} matches no parameter name")
+    return count

@@ -1,0 +1,67 @@
+"""Validation during training: AUC per validation set on whole sequences, state carried."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import torch
+
+from horizon.models import HorizonNet
+
+
+def validate(
+    model: HorizonNet,
+    specs: Sequence[str],
+    device: torch.device,
+    max_sequences: int = 0,
+    chunk_frames: int = 16,
+) -> tuple[dict[str, float], float]:
+    """Validation AUC per spec and the mean ``L_e`` over all of them.
+
+    Every sequence runs whole (in chunks of ``chunk_frames``), its state carried from chunk to
+    chunk; predictions are mapped back into each label's image before ``L_e``. The caller's
+    selection score is the mean of the per-spec AUCs, so a small real set weighs as much as a
+    large synthetic one. The model is left in eval mode; the caller restores training mode.
+
+    Args:
+        model: the network.
+        specs: dataset specs (label-format folders).
+        device: where the model runs.
+        max_sequences: at most this many sequences per spec (0: all).
+        chunk_frames: frames per forward call.
+
+    Returns:
+        ``({spec: AUC}, mean L_e)``; ``({}, nan)`` when no frame was evaluated.
+    """
+    from horizon.data.datasets import iter_eval_sequences
+    from horizon.geometry import Horizon, max_horizon_error
+    from horizon.metrics import horizon_auc
+
+    config = model.config
+    model.eval()
+    errors: dict[str, list[float]] = {}
+    with torch.inference_mode():
+        for spec in specs:
+            spec_errors = errors.setdefault(spec, [])
+            for count, item in enumerate(
+                iter_eval_sequences(spec, config.input_width, config.input_height, config.fit, 127)
+            ):
+                if max_sequences and count >= max_sequences:
+                    break
+                state = None
+                predictions: list[tuple[float, float]] = []
+                for start in range(0, len(item), chunk_frames):
+                    tensor = item.frames(start, min(len(item), start + chunk_frames))[None]
+                    offset, slope, state = model(tensor.to(device).float(), state)
+                    predictions += list(zip(offset[0].tolist(), slope[0].tolist(), strict=True))
+                for (o, s), fit, label in zip(predictions, item.fits, item.labels, strict=True):
+                    estimate = fit.inverse(
+                        Horizon.from_normalized(o, s, config.input_width, config.input_height)
+                    )
+                    spec_errors.append(max_horizon_error(estimate, label.horizon))
+    everything = [e for values in errors.values() for e in values]
+    if not everything:
+        return {}, float("nan")
+    by_set = {spec: horizon_auc(values) for spec, values in errors.items() if values}
+    return by_set, float(np.mean(everything))
