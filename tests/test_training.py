@@ -217,3 +217,28 @@ def test_stop_reasons() -> None:
     assert training.stop_reason(False, 10, 50.0, max_steps=10) == "--max-steps 10"
     assert training.stop_reason(False, 10, 61.0, max_minutes=1.0) == "--max-minutes 1.0"
     assert training.stop_reason(False, 9, 59.0, max_steps=10, max_minutes=1.0) is None
+
+
+def test_freeze_all_keeps_every_batchnorm_statistic() -> None:
+    from horizon.models import create_model
+
+    model = create_model(
+        "tchl_resnet18",
+        input_width=64,
+        input_height=32,
+        hidden=8,
+        head_hidden=16,
+        init="random",
+        reduce_channels=8,  # a BatchNorm outside the backbone, which "freeze" leaves training
+    )
+    model.train()
+    training.set_batchnorm_mode(model, "freeze")
+    assert any(m.training for n, m in model.named_modules() if isinstance(m, torch.nn.BatchNorm2d))
+    model.train()
+    training.set_batchnorm_mode(model, "freeze-all")
+    norms = [m for m in model.modules() if isinstance(m, torch.nn.BatchNorm2d)]
+    before = [m.running_mean.clone() for m in norms]
+    model(torch.rand(2, 2, 3, 32, 64) * 255)
+    assert all(torch.equal(b, m.running_mean) for b, m in zip(before, norms, strict=True))
+    with pytest.raises(training.TrainingError, match="--bn"):
+        training.set_batchnorm_mode(model, "sometimes")

@@ -1,7 +1,9 @@
 #!/bin/bash
 # Issue 15's training campaign (split and selection rule: docs/results/campaign.md). Re-run with the
 # same arguments to resume a run (--resume). Usage: train_campaign.sh RUN [extra horizon-train args]
-#   RUN: default_a (freeze stem + blocks 0-2), default_b (freeze stem + blocks 0-10), twin (single_effnet)
+#   RUN: default (tchl_effnet), twin (single_effnet): stem + blocks 0-2 frozen, every BatchNorm frozen
+#   The first probes (freeze through block 2 or 10, backbone BatchNorm frozen only) were
+#   default_a / default_b / twin_a with --bn freeze (docs/results/campaign.md).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 K=data_cache/kitti/original O=data_cache/odometry/original
@@ -15,14 +17,13 @@ VAL="data_cache/odometry/paper/odometry_04_image_2 data_cache/odometry04_remount
 stem="backbone._conv_stem backbone._bn0"
 blocks() { for i in $(seq 0 "$1"); do printf ' backbone._blocks.%d.' "$i"; done; }
 COMMON="--data $MIX --val $VAL --batch-sequences 2 --clip-length 8 --clips-per-epoch 160 \
- --workers 1 --threads 1 --preload --cache-mb 1500 --bn freeze --clip-grad 5 \
+ --workers 1 --threads 1 --preload --cache-mb 1500 --bn freeze-all --clip-grad 5 \
  --optimizer adamw --lr 0.0005 --weight-decay 0.01 --warmup-steps 50 --seed 3 --quiet --resume"
 run=$1; shift
 case $run in
-  default_a) args="--preset tchl_effnet --freeze-prefix $stem $(blocks 2)";;
+  default) args="--preset tchl_effnet --freeze-prefix $stem $(blocks 2)";;
+  twin) args="--preset single_effnet --freeze-prefix $stem $(blocks 2)";;
   default_b) args="--preset tchl_effnet --freeze-prefix $stem $(blocks 10)";;
-  twin_a) args="--preset single_effnet --freeze-prefix $stem $(blocks 2)";;
-  twin_b) args="--preset single_effnet --freeze-prefix $stem $(blocks 10)";;
   *) echo "unknown run $run" >&2; exit 2;;
 esac
 # shellcheck disable=SC2086

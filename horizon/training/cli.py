@@ -7,6 +7,7 @@ import signal
 from typing import Any
 
 from horizon.losses import AdaptiveLoss
+from horizon.training.model_setup import BATCHNORM_MODES
 from horizon.training.trainer import Trainer
 
 
@@ -52,9 +53,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--loss", choices=AdaptiveLoss.MODES, default="adaptive")
     parser.add_argument(
         "--bn",
-        choices=("train", "freeze"),
+        choices=BATCHNORM_MODES,
         default="train",
-        help="backbone BatchNorm: 'freeze' keeps its running statistics (for pretrained trunks)",
+        help="'freeze': backbone BatchNorm keeps its running statistics (for pretrained trunks); "
+        "'freeze-all': every BatchNorm does (small batches of few clips)",
     )
     parser.add_argument(
         "--model-option", nargs="*", default=[], metavar="KEY=VALUE", help="preset overrides"

@@ -26,19 +26,28 @@ def parse_model_options(options: Sequence[str]) -> dict[str, Any]:
     return out
 
 
+BATCHNORM_MODES = ("train", "freeze", "freeze-all")
+
+
 def set_batchnorm_mode(model: HorizonNet, mode: str) -> None:
     """Put BatchNorm layers that must not update their statistics into eval mode.
 
     ``freeze``: every backbone BatchNorm uses its (ImageNet) running statistics; its affine weights
     still train unless frozen. Clips of consecutive frames make poor batch statistics, and a
-    pretrained backbone's are better. ``train``: normal BatchNorm. Either way, a BatchNorm whose
-    parameters are frozen (``--freeze-prefix``) keeps its statistics too.
+    pretrained backbone's are better. ``freeze-all``: every BatchNorm, the new layers' too (the
+    1x1 reduction's): with a batch of two clips, batch statistics normalise away what the clips'
+    frames share (their mount, so their horizon) and differ from the running statistics used at
+    inference; frozen at its initial statistics such a layer is a plain learned affine map.
+    ``train``: normal BatchNorm. Either way, a BatchNorm whose parameters are frozen
+    (``--freeze-prefix``) keeps its statistics too.
     """
+    if mode not in BATCHNORM_MODES:
+        raise TrainingError(f"--bn {mode!r}: expected one of {BATCHNORM_MODES}")
     for name, module in model.named_modules():
         if not isinstance(module, torch.nn.modules.batchnorm._BatchNorm):
             continue
         frozen = module.weight is not None and not module.weight.requires_grad
-        if frozen or (mode == "freeze" and name.startswith("backbone.")):
+        if frozen or mode == "freeze-all" or (mode == "freeze" and name.startswith("backbone.")):
             module.eval()
 
 
