@@ -98,11 +98,13 @@ def engine_best(
     batches: tuple[int, ...] = (1, 2, 4, 8),
     seconds: float = 1.5,
     engine: Engine | None = None,
+    paced_calls: int = 0,
 ) -> dict[str, Any]:
     """Frames/s of :class:`Engine` alone at each batch size (best call of each; best batch wins).
 
     Also the CPU milliseconds this process spent per frame (all onnxruntime threads), the figure
-    to hold the server's CPU per answered frame against.
+    to hold the server's CPU per answered frame against, and, with ``paced_calls``, batch-1 calls
+    100 ms apart as a 10 Hz stream makes them (threads asleep and caches cold in between).
     """
     engine = engine or Engine(model, intra_op_threads=threads)
     meta = engine.metadata
@@ -131,8 +133,19 @@ def engine_best(
             "fps_median": batch / median,
             "cpu_ms_per_frame": cpu * 1e3 / (batch * len(times)),
         }
+    # A stream at 10 Hz calls the model every 100 ms, not back to back: time that too.
+    states = [engine.zero_state()]
+    paced: list[float] = []
+    for _ in range(paced_calls):
+        time.sleep(0.1)
+        start = time.perf_counter()
+        results = engine.run([image], states)
+        paced.append(time.perf_counter() - start)
+        states = [results[0].state]
     best_batch = max(per_batch, key=lambda b: per_batch[b]["fps_best"])
     return {
+        "paced_batch1_ms_median": statistics.median(paced) * 1e3 if paced else None,
+        "paced_batch1_ms_best": min(paced) * 1e3 if paced else None,
         "per_batch": per_batch,
         "best_batch": int(best_batch),
         "best_fps": per_batch[best_batch]["fps_best"],
@@ -188,6 +201,7 @@ class StreamLog:
     errors: int = 0
     error_codes: dict[str, int] = field(default_factory=dict)
     closed_with: int | None = None
+    server_parts_ms: dict[str, float] = field(default_factory=dict)  # sums of timings_ms
 
 
 async def run_stream(
@@ -225,6 +239,8 @@ async def run_stream(
                     sent = log.sent_at.pop(frame, None)
                     if kind == "horizon":
                         log.answered += 1
+                        for part, value in (message.get("timings_ms") or {}).items():
+                            log.server_parts_ms[part] = log.server_parts_ms.get(part, 0.0) + value
                         if sent is not None:
                             log.latencies_ms.append((now - sent) * 1e3)
                             log.answer_times.append(now - case_start)
@@ -315,6 +331,10 @@ async def run_case(
     for log in logs:
         for code, n in log.error_codes.items():
             codes[code] = codes.get(code, 0) + n
+    parts: dict[str, float] = {}
+    for log in logs:
+        for part, total in log.server_parts_ms.items():
+            parts[part] = parts.get(part, 0.0) + total
     answer_times = sorted(t for log in logs for t in log.answer_times)
     # Throughput over the sending window (answers between the first second and the last send).
     window = [t for t in answer_times if 1.0 + 1.0 <= t <= 1.0 + seconds]
@@ -333,6 +353,8 @@ async def run_case(
         "dropped_fraction": dropped / sent if sent else 0.0,
         "answered_fps": fps,
         "latency_ms": percentiles(latencies),
+        "mean_latency_ms": statistics.mean(latencies) if latencies else None,
+        "server_parts_mean_ms": {k: v / answered for k, v in parts.items()} if answered else {},
         "server_cpu_s_per_answered": server_cpu / answered if server_cpu and answered else None,
         "server_cpu_cores": server_cpu / elapsed if server_cpu else None,
         "client_cpu_cores": client_cpu / elapsed,
@@ -477,11 +499,12 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     def engine_beside() -> dict[str, Any] | None:
         if not bench_engines:
             return None
-        runs = [engine_best(args.model, args.threads, (1, 8), 0.6, e) for e in bench_engines]
+        runs = [engine_best(args.model, args.threads, (1, 8), 0.6, e, 8) for e in bench_engines]
         best = max(runs, key=lambda r: r["best_fps"])
         return {
             **best,
             "batch1_ms": min(r["batch1_ms"] for r in runs),
+            "paced_batch1_ms_median": min(r["paced_batch1_ms_median"] for r in runs),
             "spinning": [r["best_fps"] for r in runs],
         }
 
@@ -507,11 +530,15 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                     f"unanswered {case['unanswered']}, p50/p95/p99 "
                     f"{lat['p50'] or 0:.0f}/{lat['p95'] or 0:.0f}/{lat['p99'] or 0:.0f} ms, "
                     f"server CPU {1e3 * (case['server_cpu_s_per_answered'] or 0):.1f} ms/frame, "
+                    "server parts (mean ms) "
+                    + ", ".join(f"{k} {v:.1f}" for k, v in case["server_parts_mean_ms"].items())
+                    + f" of mean latency {case['mean_latency_ms'] or 0:.1f}; "
                     f"load {case['load_average_before'][0]:.1f}, mean batch "
                     f"{case['mean_batch'] or 0:.2f}"
                     + (
                         f", engine beside {beside['best_fps']:.0f} frames/s "
-                        f"(b1 {beside['batch1_ms']:.1f} ms, "
+                        f"(b1 {beside['batch1_ms']:.1f} ms, paced at 10 Hz "
+                        f"{beside['paced_batch1_ms_median']:.1f} ms median, "
                         f"{beside['cpu_ms_per_frame_best_batch']:.1f} CPU ms/frame)"
                         if beside
                         else ""
