@@ -1,0 +1,48 @@
+"""``bench/load.py`` itself, in miniature: synthetic frames when ``../shared`` is absent, every frame
+accounted for, the engine timed beside (no timing is asserted)."""
+
+from __future__ import annotations
+
+import asyncio
+import importlib.util
+import sys
+from pathlib import Path
+from types import ModuleType
+
+import pytest
+
+from service.process import ServiceProcess
+
+REPO = Path(__file__).resolve().parents[2]
+
+pytestmark = pytest.mark.slow
+
+
+def _load_bench() -> ModuleType:
+    spec = importlib.util.spec_from_file_location("bench_load", REPO / "bench" / "load.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules.setdefault("bench_load", module)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_load_benchmark_runs_on_synthetic_frames(
+    toy_models: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    bench = _load_bench()
+    monkeypatch.setattr(bench, "KITTI_FRAMES", tmp_path / "absent")
+    frames, source = bench.load_frames(3, 80)
+    assert len(frames) == 3 and source.startswith("synthetic")
+    engine = bench.engine_best(toy_models["temporal"], 1, (1, 2), 0.05, paced_calls=2)
+    assert engine["best_fps"] > 0 and engine["paced_batch1_ms_median"] > 0
+    with ServiceProcess(toy_models["temporal"]) as service:
+        assert service.process is not None
+        case = asyncio.run(
+            bench.run_case(service.ws_url, frames, 2, 10.0, 1.0, "latest", service.process.pid)
+        )
+    assert case["sent"] == 20
+    assert case["answered"] + case["dropped"] + case["errors"] == case["sent"]
+    assert case["unanswered"] == 0 and case["errors"] == 0
+    assert case["rss_mib"] and case["server_cpu_s_per_answered"] is not None
+    assert set(case["server_parts_mean_ms"]) == {"queued", "decode", "model", "answer"}
