@@ -112,6 +112,7 @@ class LogWriter:
         self.lines: queue.Queue[str | None] = queue.Queue(maxsize=capacity)
         self.handler = DroppingQueueHandler(self.lines)
         self._saved_fd: int | None = None
+        self._native: threading.Thread | None = None
         if capture_native and stream is None:
             sys.stderr.flush()
             self._saved_fd = os.dup(2)
@@ -119,12 +120,13 @@ class LogWriter:
             read_end, write_end = os.pipe()
             os.dup2(write_end, 2)
             os.close(write_end)
-            threading.Thread(
+            self._native = threading.Thread(
                 target=self._drain_native,
                 args=(read_end, json_lines),
                 name="horizon-log-native",
                 daemon=True,
-            ).start()
+            )
+            self._native.start()
         self.stream = stream
         self._thread = threading.Thread(target=self._write, name="horizon-log-writer", daemon=True)
         self._thread.start()
@@ -164,8 +166,13 @@ class LogWriter:
     def stop(self, timeout_s: float = 1.0) -> None:
         """Give fd 2 back, write what is queued (waiting at most ``timeout_s``), end the thread."""
         if self._saved_fd is not None:
+            # Restoring fd 2 closes the pipe's only write end: the drain thread reads what is
+            # left, then sees the end of the pipe.
+            sys.stderr.flush()
             os.dup2(self._saved_fd, 2)
             self._saved_fd = None
+            if self._native is not None:
+                self._native.join(timeout_s)
         try:
             self.lines.put(None, timeout=timeout_s)
         except queue.Full:

@@ -101,7 +101,7 @@ _PIL_FORMATS = {".png": "PNG", ".jpg": "JPEG", ".webp": "WEBP", ".bmp": "BMP"}
 def _pillow_size(data: bytes) -> tuple[int, int]:
     import io
 
-    from PIL import Image
+    Image = pytest.importorskip("PIL.Image", reason="Pillow (dev extra) is not installed")
 
     with Image.open(io.BytesIO(data), formats=list(_PIL_FORMATS.values())) as image:
         return image.size

@@ -19,7 +19,10 @@ pytestmark = pytest.mark.slow
 
 
 def _load_bench() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("bench_load", REPO / "bench" / "load.py")
+    path = REPO / "bench" / "load.py"
+    if not path.is_file():  # the serve-only runtime test copies the service and its tests only
+        pytest.skip(f"{path} is absent")
+    spec = importlib.util.spec_from_file_location("bench_load", path)
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
     sys.modules.setdefault("bench_load", module)
