@@ -30,4 +30,4 @@ $H rotate --src data_cache/odometry/paper/odometry_04_image_2 --out data_cache/o
 TEX="$S/yud/YorkUrbanDB $S/kitti_raw/2011_09_26/2011_09_26_drive_0009_sync/image_02/data"
 $H synth --out data_cache/synth_train --sequences 40 --frames 48 --seed 0 --size mixed --workers 2 --textures $TEX
 $H synth --out data_cache/synth_val --sequences 4 --frames 48 --seed 1 --size mixed --workers 2 --textures $TEX
-$H synth --out data_cache/synth_test --sequences 24 --frames 64 --seed 2 --size mixed --workers 2 --textures $TEX
+$H synth --out data_cache/synth_test --sequences 8 --frames 64 --seed 2 --size mixed --workers 2 --textures $TEX

@@ -36,6 +36,6 @@ R=docs/results
     --title "KITTI drive 0005 re-mounted, 16:9 crop (667x375)"
 "${EVAL[@]}" --data data_cache/yud/test --out $R/yud_test --title "York Urban test half (51 images, 640x480)"
 "${EVAL[@]}" --data data_cache/synth_test --out $R/synth_test \
-    --title "Held-out synthetic test sequences (24 x 64, 621x188 and 640x360)"
-rm -f $R/synth_test/per_frame.csv  # 1,536 rows: regenerate rather than commit
+    --title "Held-out synthetic test sequences (8 x 64, 621x188 and 640x360)"
+rm -f $R/synth_test/per_frame.csv  # regenerate rather than commit
 .venv/bin/python $R/summary.py

@@ -24,6 +24,10 @@ case $run in
   default) args="--preset tchl_effnet --freeze-prefix $stem $(blocks 2)";;
   twin) args="--preset single_effnet --freeze-prefix $stem $(blocks 2)";;
   default_b) args="--preset tchl_effnet --freeze-prefix $stem $(blocks 10)";;
+  # from the stage-1 weights (recovered from the ONNX file shipped before issue 15):
+  #   python -m model_export.recover runs/stage1/default.onnx --out runs/stage1/default.pt
+  default_s1) args="--preset tchl_effnet --freeze-prefix $stem $(blocks 2) --init-from runs/stage1/default.pt";;
+  twin_s1) args="--preset single_effnet --freeze-prefix $stem $(blocks 2) --init-from runs/stage1/single.pt";;
   *) echo "unknown run $run" >&2; exit 2;;
 esac
 # shellcheck disable=SC2086
