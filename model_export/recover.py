@@ -132,9 +132,9 @@ def recover(path: str | Path, preset_options: dict[str, Any] | None = None) -> H
         elif key.startswith("head.") and key.endswith(".weight"):
             put(key, _linear_weights(graph, weights, onnx_name.replace(".weight", ".bias")))
         elif key.endswith(".bias"):
-            bias = _conv_bias(graph, weights, onnx_name.removesuffix(".bias") + ".weight")
-            if bias is not None:
-                put(key, bias)
+            conv_bias = _conv_bias(graph, weights, onnx_name.removesuffix(".bias") + ".weight")
+            if conv_bias is not None:
+                put(key, conv_bias)
     missing = [k for k in state if k not in filled]
     if missing:
         raise RecoveryError(f"{file}: no weights found for {missing[:6]}")
