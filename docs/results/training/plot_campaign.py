@@ -26,6 +26,33 @@ SHORT = {
 }
 
 
+# Runs that start from the stage-1 weights get a point at 0 frames: the stage-1 model on the same
+# three validation sets, measured by `horizon evaluate` (runs/eval_stage1/<set>/metrics.json; its
+# "model" row is the stage-1 default, "single" the stage-1 twin).
+STAGE1_EVALS = HERE.parents[2] / "runs" / "eval_stage1"
+STAGE1_SETS = {
+    "odometry 04 as recorded": "odometry_04_image_2",
+    "odometry 04 re-mounted": "odometry04_remount_paper",
+    "synthetic validation": "synth_val",
+}
+STAGE1_ROWS = {"default_s1": "model", "twin_s1": "single"}
+
+
+def stage1_start(run: str) -> dict[str, float] | None:
+    """The 0-frames point of a run initialised from stage 1, when its evaluations exist."""
+    row = STAGE1_ROWS.get(run)
+    if row is None:
+        return None
+    point: dict[str, float] = {"frames": 0.0, "hours": 0.0}
+    for panel, folder in STAGE1_SETS.items():
+        path = STAGE1_EVALS / folder / "metrics.json"
+        if not path.is_file():
+            return None
+        point[panel] = float(json.loads(path.read_text())["methods"][row]["auc_horizon"])
+    point["score"] = sum(point[p] for p in STAGE1_SETS) / len(STAGE1_SETS)
+    return point
+
+
 def read_run(path: Path) -> list[dict[str, float]]:
     rows = []
     with path.open() as fh:
@@ -53,7 +80,10 @@ def main(argv: list[str]) -> int:
     for name in names:
         source = RUNS / name / "epochs.csv"
         shutil.copyfile(source, HERE / f"campaign_{name}_epochs.csv")
-        runs[name] = read_run(source)
+        start = stage1_start(name)
+        runs[name] = ([start] if start else []) + read_run(source)
+        if start:
+            (HERE / f"campaign_{name}_start.json").write_text(json.dumps(start, indent=2) + "\n")
     panels = ["score", *SHORT.values()]
     fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.6), sharey=True)
     for ax, panel in zip(axes, panels, strict=True):
@@ -71,7 +101,7 @@ def main(argv: list[str]) -> int:
     fig.tight_layout()
     fig.savefig(HERE / "campaign_learning_curve.png", dpi=90)
     for name, rows in runs.items():
-        best = max(rows, key=lambda r: float(r["score"]))
+        best = max(rows, key=lambda r: r["score"])
         print(
             f"{name}: {len(rows)} epochs, best score {100 * float(best['score']):.2f} % at "
             f"{best['frames']} frames"
