@@ -1,13 +1,14 @@
 #!/bin/bash
-# Evaluates the shipped default (models/default.onnx), its twin (models/single.onnx) and the
-# stage-1 default (the model shipped before issue 15, runs/stage1/default.onnx, taken from git by
-# this script) against the baselines on the validation and report-only sets of
-# docs/results/campaign.md, then writes docs/results/README.md (summary.py). ~15 min on 2 cores.
+# Evaluates the campaign's candidates (models/campaign/*_s3.onnx, the checkpoints the selection rule
+# of docs/results/campaign.md picked) and the shipped stage-1 default and twin (models/default.onnx,
+# models/single.onnx; runs/stage1/default.onnx is the same file, taken from git by this script)
+# against the baselines on the validation and report-only sets, then writes docs/results/README.md
+# (summary.py). ~15 min on 2 cores.
 #   MODEL=... SINGLE=... STAGE1=... THREADS=2 docs/results/evaluate_campaign.sh
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-MODEL=${MODEL:-models/default.onnx}
-SINGLE=${SINGLE:-models/single.onnx}
+MODEL=${MODEL:-models/campaign/tchl_effnet_s3.onnx}
+SINGLE=${SINGLE:-models/campaign/single_effnet_s3.onnx}
 STAGE1=${STAGE1:-runs/stage1/default.onnx}
 if [ ! -f "$STAGE1" ]; then
   mkdir -p "$(dirname "$STAGE1")"
@@ -15,8 +16,9 @@ if [ ! -f "$STAGE1" ]; then
 fi
 K=data_cache/kitti/original O=data_cache/odometry/original
 MEAN="data_cache/synth_train $K/2011_09_26_drive_0009 $K/2011_09_26_drive_0013 $O/odometry_06_image_0 data_cache/yud/train"
-EVAL=(.venv/bin/horizon evaluate --model "$MODEL" --single "$SINGLE" --name tchl_effnet
-      --single-name single_effnet --compare "stage-1 default=$STAGE1" --train-mean-from $MEAN
+EVAL=(.venv/bin/horizon evaluate --model "$MODEL" --single "$SINGLE" --name "tchl_effnet s3"
+      --single-name "single_effnet s3" --compare "stage-1 default=$STAGE1"
+      "stage-1 twin=models/single.onnx" --train-mean-from $MEAN
       --vp --prediction-cache runs/prediction_cache --max-plots 3 --threads "${THREADS:-2}")
 R=docs/results
 # validation (the selection rule's sets)

@@ -27,9 +27,20 @@ ORDER = [
     "single",
     "single_smoothed",
     STAGE1,
+    "compare:stage-1 twin",
     "training_mean",
     "mount_prior",
     "vp",
+]
+COMPACT = [
+    ("model", "tchl_effnet s3"),
+    ("model_smoothed", "+ smoothing"),
+    ("single", "single_effnet s3"),
+    (STAGE1, "stage-1 default (shipped)"),
+    ("compare:stage-1 twin", "stage-1 twin"),
+    ("training_mean", "training mean"),
+    ("mount_prior", "mount prior"),
+    ("vp", "vanishing points"),
 ]
 # Issue 15's must-show sets: real video, the other mount (validation) and drive 0005 (test).
 REAL_VIDEO = [
@@ -80,6 +91,27 @@ def _check(docs: dict, name: str, a: str, op: str, b: str, metric: str) -> str |
     )
 
 
+def compact_table(docs: dict) -> list[str]:
+    """One row per set, one AUC column per method: the README's results block."""
+    header = ["set", *(label for _, label in COMPACT)]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for name, title in SETS:
+        doc = docs.get(name)
+        if doc is None:
+            continue
+        cells = []
+        values = {k: doc["methods"][k]["auc_horizon"] for k, _ in COMPACT if k in doc["methods"]}
+        best = max(values.values()) if values else None
+        for key, _ in COMPACT:
+            if key not in values:
+                cells.append("–")
+                continue
+            text = f"{100 * values[key]:.1f}"
+            cells.append(f"**{text}**" if values[key] == best else text)
+        lines.append(f"| {title} | " + " | ".join(cells) + " |")
+    return lines
+
+
 def main() -> None:
     docs = _load()
     lines = [
@@ -113,6 +145,7 @@ def main() -> None:
         "there for every method.",
         "",
     ]
+    lines += ["## AUC (%) at a glance (the README's results block)", "", *compact_table(docs), ""]
     (HERE / "README.md").write_text("\n".join(lines))
     print("\n".join(lines))
 
