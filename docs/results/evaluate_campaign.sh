@@ -1,7 +1,7 @@
 #!/bin/bash
 # Evaluates the campaign's candidates (models/campaign/*_s3.onnx, the checkpoints the selection rule
 # of docs/results/campaign.md picked) and the shipped stage-1 default and twin (models/default.onnx,
-# models/single.onnx; runs/stage1/default.onnx is the same file, taken from git by this script)
+# models/single.onnx)
 # against the baselines on the validation and report-only sets, then writes docs/results/README.md
 # (summary.py). ~15 min on 2 cores.
 #   MODEL=... SINGLE=... STAGE1=... THREADS=2 docs/results/evaluate_campaign.sh
@@ -9,11 +9,7 @@ set -euo pipefail
 cd "$(dirname "$0")/../.."
 MODEL=${MODEL:-models/campaign/tchl_effnet_s3.onnx}
 SINGLE=${SINGLE:-models/campaign/single_effnet_s3.onnx}
-STAGE1=${STAGE1:-runs/stage1/default.onnx}
-if [ ! -f "$STAGE1" ]; then
-  mkdir -p "$(dirname "$STAGE1")"
-  git show 36fa1ba:models/default.onnx > "$STAGE1"  # the default shipped before issue 15
-fi
+STAGE1=${STAGE1:-models/default.onnx}
 K=data_cache/kitti/original O=data_cache/odometry/original
 MEAN="data_cache/synth_train $K/2011_09_26_drive_0009 $K/2011_09_26_drive_0013 $O/odometry_06_image_0 data_cache/yud/train"
 EVAL=(.venv/bin/horizon evaluate --model "$MODEL" --single "$SINGLE" --name "tchl_effnet s3"

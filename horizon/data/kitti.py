@@ -458,10 +458,8 @@ def build(
     return written
 
 
-def configure_parser(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--raw", type=Path, required=True, help="KITTI raw root (DATE/..._sync)")
-    parser.add_argument("--out", type=Path, required=True, help="output dataset folder")
-    parser.add_argument("--split", choices=SPLITS, default="all")
+def add_format_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--scale`` and ``--no-pad``, shared by every KITTI builder."""
     parser.add_argument("--scale", type=float, default=PAPER_SCALE, help="scale after padding")
     parser.add_argument(
         "--no-pad",
@@ -470,11 +468,26 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def run(args: argparse.Namespace) -> int:
+def format_from_args(args: argparse.Namespace) -> PaperFormat:
+    """The :class:`PaperFormat` that ``--scale`` and ``--no-pad`` ask for.
+
+    Raises:
+        DatasetError: for a scale that is not positive.
+    """
     if args.scale <= 0:
         raise DatasetError(f"--scale must be positive, got {args.scale}")
-    fmt = PaperFormat(None if args.no_pad else PAPER_PADDED_SIZE, float(args.scale))
-    written = build(args.raw, args.out, args.split, fmt)
+    return PaperFormat(None if args.no_pad else PAPER_PADDED_SIZE, float(args.scale))
+
+
+def configure_parser(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--raw", type=Path, required=True, help="KITTI raw root (DATE/..._sync)")
+    parser.add_argument("--out", type=Path, required=True, help="output dataset folder")
+    parser.add_argument("--split", choices=SPLITS, default="all")
+    add_format_arguments(parser)
+
+
+def run(args: argparse.Namespace) -> int:
+    written = build(args.raw, args.out, args.split, format_from_args(args))
     print(f"wrote {sum(written.values())} frames in {len(written)} sequence(s) to {args.out}")
     return 0
 

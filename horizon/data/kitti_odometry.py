@@ -33,12 +33,12 @@ from pathlib import Path
 import numpy as np
 
 from horizon.data.kitti import (
-    PAPER_PADDED_SIZE,
-    PAPER_SCALE,
     Calibration,
     FloatArray,
     PaperFormat,
     SourceFrame,
+    add_format_arguments,
+    format_from_args,
     frame_images,
     read_calibration_file,
     read_timestamps,
@@ -143,9 +143,7 @@ def _image_size(path: Path) -> tuple[int, int]:
     return int(image.shape[1]), int(image.shape[0])
 
 
-def sequence_frames(
-    root: Path, drive: OdometryDrive, camera_dir: Path
-) -> tuple[list[SourceFrame], list[float] | None]:
+def sequence_frames(root: Path, drive: OdometryDrive, camera_dir: Path) -> list[SourceFrame]:
     """The frames of one camera folder paired with their raw drive's OXTS packets.
 
     Raises:
@@ -185,7 +183,7 @@ def sequence_frames(
                 },
             )
         )
-    return frames, timestamps
+    return frames
 
 
 def build(
@@ -236,7 +234,7 @@ def build(
             if not cameras:
                 raise DatasetError(f"{seq_root / name}: no image_0..image_3 camera folder")
             for camera, camera_dir in cameras:
-                frames, _ = sequence_frames(root, drive, camera_dir)
+                frames = sequence_frames(root, drive, camera_dir)
                 calibration = read_calibration(
                     seq_root / name / "calib.txt", camera, _image_size(frames[0].image), imu_to_velo
                 )
@@ -253,19 +251,11 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--out", type=Path, required=True, help="output dataset folder")
     parser.add_argument("--sequences", nargs="*", default=None, help="only these (e.g. 04 06)")
-    parser.add_argument("--scale", type=float, default=PAPER_SCALE, help="scale after padding")
-    parser.add_argument(
-        "--no-pad",
-        action="store_true",
-        help="do not pad to 1250x380 (use with --scale 1 for originals)",
-    )
+    add_format_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.scale <= 0:
-        raise DatasetError(f"--scale must be positive, got {args.scale}")
-    fmt = PaperFormat(None if args.no_pad else PAPER_PADDED_SIZE, float(args.scale))
-    written = build(args.root, args.out, fmt, args.sequences)
+    written = build(args.root, args.out, format_from_args(args), args.sequences)
     print(f"wrote {sum(written.values())} frames in {len(written)} sequence(s) to {args.out}")
     return 0
 
