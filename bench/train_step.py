@@ -35,9 +35,7 @@ def _freeze_through(block: int) -> list[str]:
     ]
 
 
-def _make_step(
-    preset: str, frozen_through: int, batch: int, clip: int
-) -> tuple[Callable[[], None], int]:
+def _make_step(preset: str, frozen_through: int, batch: int, clip: int) -> Callable[[], None]:
     model: HorizonNet = create_model(preset)
     model.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
     freeze_parameters(model, _freeze_through(frozen_through))
@@ -57,7 +55,7 @@ def _make_step(
         loss.backward()  # type: ignore[no-untyped-call]
         optimizer.step()
 
-    return step, batch * clip
+    return step
 
 
 def _make_cached(preset: str, cut: int, batch: int, clip: int) -> dict[str, Callable[[], None]]:
@@ -130,8 +128,9 @@ def main(argv: list[str] | None = None) -> int:
     frames = args.batch_sequences * args.clip_length
     options: dict[str, Callable[[], None]] = {}
     for block in args.freeze:
-        step, _ = _make_step(args.preset, block, args.batch_sequences, args.clip_length)
-        options[f"train step, stem + blocks 0-{block} frozen"] = step
+        options[f"train step, stem + blocks 0-{block} frozen"] = _make_step(
+            args.preset, block, args.batch_sequences, args.clip_length
+        )
     for cut in args.cache_cut:
         options.update(_make_cached(args.preset, cut, args.batch_sequences, args.clip_length))
     for fn in options.values():  # warm-up
