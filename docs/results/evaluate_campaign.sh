@@ -1,20 +1,22 @@
 #!/bin/bash
-# Evaluates the campaign's candidates (models/campaign/*_s3.onnx, the checkpoints the selection rule
-# of docs/results/campaign.md picked) and the shipped stage-1 default and twin (models/default.onnx,
-# models/single.onnx)
-# against the baselines on the validation and report-only sets, then writes docs/results/README.md
-# (summary.py). ~15 min on 2 cores.
-#   MODEL=... SINGLE=... STAGE1=... THREADS=2 docs/results/evaluate_campaign.sh
+# Evaluates stage 4 of the campaign (the checkpoints the selection rule of docs/results/campaign.md
+# picked) beside the stage-1 default and twin and the stage-3 default (trained on sequence 06, so
+# listed, not eligible), against the baselines on the validation and report-only sets, then writes
+# docs/results/README.md (summary.py). ~20 min on 2 cores.
+#   MODEL=... SINGLE=... STAGE1=... STAGE1_TWIN=... THREADS=2 docs/results/evaluate_campaign.sh
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-MODEL=${MODEL:-models/campaign/tchl_effnet_s3.onnx}
-SINGLE=${SINGLE:-models/campaign/single_effnet_s3.onnx}
-STAGE1=${STAGE1:-models/default.onnx}
-K=data_cache/kitti/original O=data_cache/odometry/original
-MEAN="data_cache/synth_train $K/2011_09_26_drive_0009 $K/2011_09_26_drive_0013 $O/odometry_06_image_0 data_cache/yud/train"
-EVAL=(.venv/bin/horizon evaluate --model "$MODEL" --single "$SINGLE" --name "tchl_effnet s3"
-      --single-name "single_effnet s3" --compare "stage-1 default=$STAGE1"
-      "stage-1 twin=models/single.onnx" --train-mean-from $MEAN
+MODEL=${MODEL:-models/default.onnx}
+SINGLE=${SINGLE:-models/single.onnx}
+STAGE1=${STAGE1:-models/campaign/stage1_default.onnx}
+STAGE1_TWIN=${STAGE1_TWIN:-models/campaign/stage1_single.onnx}
+K=data_cache/kitti/original
+# the training mean of stage 4's training data (the 2011_09_26 mount, York Urban, synthetic)
+MEAN="data_cache/synth_train $K/2011_09_26_drive_0009 $K/2011_09_26_drive_0013 data_cache/yud/train"
+EVAL=(.venv/bin/horizon evaluate --model "$MODEL" --single "$SINGLE" --name "tchl_effnet s4"
+      --single-name "single_effnet s4" --compare "stage-1 default=$STAGE1"
+      "stage-1 twin=$STAGE1_TWIN" "stage-3 default=models/campaign/tchl_effnet_s3.onnx"
+      --train-mean-from $MEAN
       --vp --prediction-cache runs/prediction_cache --max-plots 3 --threads "${THREADS:-2}")
 R=docs/results
 # validation (the selection rule's sets)
@@ -22,6 +24,10 @@ R=docs/results
     --title "KITTI odometry 04 as recorded (another mount; validation)"
 "${EVAL[@]}" --data data_cache/odometry04_remount_paper --out $R/odometry04_remount \
     --title "KITTI odometry 04 re-mounted, 6 x 51 frames (validation)"
+"${EVAL[@]}" --data data_cache/odometry/paper/odometry_06_image_0 --out $R/odometry06 \
+    --title "KITTI odometry 06 as recorded (grey camera, another mount; validation)"
+"${EVAL[@]}" --data data_cache/odometry06_remount_paper --out $R/odometry06_remount \
+    --title "KITTI odometry 06 re-mounted, 6 x 51 frames (validation)"
 "${EVAL[@]}" --data data_cache/synth_val --out $R/synth_val --title "Synthetic validation (4 x 48)"
 # report only
 "${EVAL[@]}" --data data_cache/kitti/paper/2011_09_26_drive_0005 --out $R/kitti0005 \

@@ -12,6 +12,8 @@ HERE = Path(__file__).resolve().parent
 SETS = [
     ("odometry04", "KITTI odometry 04 as recorded, another mount (validation)"),
     ("odometry04_remount", "KITTI odometry 04 re-mounted (validation)"),
+    ("odometry06", "KITTI odometry 06 as recorded, another mount (validation)"),
+    ("odometry06_remount", "KITTI odometry 06 re-mounted (validation)"),
     ("synth_val", "synthetic validation sequences (validation)"),
     ("kitti0005", "KITTI 0005 as recorded (paper format)"),
     ("kitti0005_remount", "KITTI 0005 re-mounted (paper format)"),
@@ -28,15 +30,16 @@ ORDER = [
     "single_smoothed",
     STAGE1,
     "compare:stage-1 twin",
+    "compare:stage-3 default",
     "training_mean",
     "mount_prior",
     "vp",
 ]
 COMPACT = [
-    ("model", "tchl_effnet s3"),
+    ("model", "tchl_effnet s4"),
     ("model_smoothed", "+ smoothing"),
-    ("single", "single_effnet s3"),
-    (STAGE1, "stage-1 default (shipped)"),
+    ("single", "single_effnet s4"),
+    (STAGE1, "stage-1 default"),
     ("compare:stage-1 twin", "stage-1 twin"),
     ("training_mean", "training mean"),
     ("mount_prior", "mount prior"),
@@ -46,6 +49,8 @@ COMPACT = [
 REAL_VIDEO = [
     "odometry04",
     "odometry04_remount",
+    "odometry06",
+    "odometry06_remount",
     "kitti0005",
     "kitti0005_remount",
     "kitti0005_16x9",

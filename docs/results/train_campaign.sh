@@ -14,6 +14,17 @@ MIX="data_cache/synth_train:0.15 \
  rotate:$O/odometry_06_image_0:0.11 rotate:${O}_16x9/odometry_06_image_0:0.05 \
  rotate:data_cache/yud/train:0.21"
 VAL="data_cache/odometry/paper/odometry_04_image_2 data_cache/odometry04_remount_paper data_cache/synth_val"
+# Stage 4 (session 4): each camera mount on one side of the split. Training sees only the
+# 2011_09_26 mount (drives 0009, 0013), York Urban and synthetic drives; validation is the other
+# mount, sequences 04 and 06 as recorded and re-mounted, plus synth_val (docs/results/campaign.md).
+MIX4="data_cache/synth_train:0.15 $K/2011_09_26_drive_0009:0.04 $K/2011_09_26_drive_0013:0.05 \
+ rotate:$K/2011_09_26_drive_0009:0.16 rotate:${K}_16x9/2011_09_26_drive_0009:0.07 \
+ rotate:$K/2011_09_26_drive_0013:0.20 rotate:${K}_16x9/2011_09_26_drive_0013:0.09 \
+ rotate:data_cache/yud/train:0.24"
+OP=data_cache/odometry/paper
+VAL4="$OP/odometry_04_image_2 $OP/odometry_06_image_0 data_cache/odometry04_remount_paper \
+ data_cache/odometry06_remount_paper data_cache/synth_val"
+S4="--lr 0.0001 --warmup-steps 50 --epochs 14 --clips-per-epoch 240 --checkpoint-minutes 5"
 stem="backbone._conv_stem backbone._bn0"
 blocks() { for i in $(seq 0 "$1"); do printf ' backbone._blocks.%d.' "$i"; done; }
 COMMON="--data $MIX --val $VAL --batch-sequences 2 --clip-length 8 --clips-per-epoch 160 \
@@ -28,7 +39,13 @@ case $run in
   #   python -m model_export.recover runs/stage1/default.onnx --out runs/stage1/default.pt
   default_s1) args="--preset tchl_effnet --freeze-prefix $stem $(blocks 2) --init-from runs/stage1/default.pt";;
   twin_s1) args="--preset single_effnet --freeze-prefix $stem $(blocks 2) --init-from runs/stage1/single.pt";;
+  # stage 4: the mount split, a lower peak lr and a longer cosine, from the stage-1 weights
+  default_s4) args="--preset tchl_effnet --freeze-prefix $stem $(blocks 2) --init-from runs/stage1/default.pt";;
+  twin_s4) args="--preset single_effnet --freeze-prefix $stem $(blocks 2) --init-from runs/stage1/single.pt";;
   *) echo "unknown run $run" >&2; exit 2;;
+esac
+case $run in
+  *_s4) COMMON="${COMMON/--data $MIX --val $VAL/--data $MIX4 --val $VAL4} $S4";;
 esac
 # shellcheck disable=SC2086
 exec .venv/bin/horizon train $args $COMMON --out runs/campaign/$run "$@"
