@@ -1,10 +1,15 @@
-"""Where model steps run: one worker thread, optionally batching several streams' frames per call.
+"""Where model steps run: worker threads, optionally batching several streams' frames per call.
 
 Every stream's next frame depends on its previous state, so a stream has at most one step queued
 here at a time; micro-batching therefore gathers *different* streams' frames (their states stacked
 and scattered back by :meth:`service.engine.Engine.run`), like Triton's sequence batcher. With
 micro-batching off each call carries one frame. ``bench/service.py`` measures both and decides the
 default (:attr:`service.settings.Settings.micro_batching`).
+
+With ``workers > 1`` several threads take requests from one queue and call the (thread-safe)
+onnxruntime session at once: different streams' frames run side by side, each on fewer intra-op
+threads (:attr:`service.settings.Settings.inference_workers`). A stream's own steps stay in order
+because it waits for one step's answer before it queues the next.
 """
 
 from __future__ import annotations
@@ -47,7 +52,9 @@ class InferenceScheduler:
         micro_batching: gather queued frames of several streams into one call.
         max_batch_size: the largest such call (capped by a model with a fixed batch size).
         batch_wait_ms: after the first frame, wait this long for more (0: take only what is queued).
-        observer: called with ``(batch_size, seconds)`` after each call (metrics).
+        observer: called with ``(batch_size, seconds)`` after each call (metrics); from any
+            worker thread.
+        workers: threads calling the engine at once.
     """
 
     def __init__(
@@ -57,8 +64,12 @@ class InferenceScheduler:
         max_batch_size: int = 8,
         batch_wait_ms: float = 0.0,
         observer: BatchObserver | None = None,
+        workers: int = 1,
     ) -> None:
+        if workers < 1:
+            raise ValueError(f"workers must be at least 1, got {workers}")
         self.engine = engine
+        self.workers = workers
         limit = max_batch_size if micro_batching else 1
         if engine.max_batch_size is not None:
             limit = min(limit, engine.max_batch_size)
@@ -67,25 +78,29 @@ class InferenceScheduler:
         self.batch_wait_s = batch_wait_ms / 1000.0
         self.observer = observer
         self._queue: queue.Queue[_Request | None] = queue.Queue()
-        self._thread: threading.Thread | None = None
+        self._threads: list[threading.Thread] = []
         self._lock = threading.Lock()
 
     # -- lifecycle --------------------------------------------------------------------------------
     def start(self) -> None:
         with self._lock:
-            if self._thread is None or not self._thread.is_alive():
-                self._thread = threading.Thread(
-                    target=self._work, name="horizon-inference", daemon=True
+            self._threads = [t for t in self._threads if t.is_alive()]
+            while len(self._threads) < self.workers:
+                thread = threading.Thread(
+                    target=self._work, name=f"horizon-inference-{len(self._threads)}", daemon=True
                 )
-                self._thread.start()
+                thread.start()
+                self._threads.append(thread)
 
     def stop(self, timeout_s: float = 5.0) -> None:
-        """Finish queued steps, then end the worker thread."""
+        """Finish queued steps, then end the worker threads."""
         with self._lock:
-            thread, self._thread = self._thread, None
-        if thread is not None:
+            threads, self._threads = self._threads, []
+        for _ in threads:
             self._queue.put(None)
-            thread.join(timeout_s)
+        deadline = time.monotonic() + timeout_s
+        for thread in threads:
+            thread.join(max(0.0, deadline - time.monotonic()))
 
     @property
     def queued(self) -> int:
@@ -114,7 +129,7 @@ class InferenceScheduler:
                 )
             except queue.Empty:
                 break
-            if item is None:
+            if item is None:  # a stop sentinel: this worker ends after its batch
                 return batch, True
             batch.append(item)
         return batch, False

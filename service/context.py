@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import os
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -16,6 +17,14 @@ from service.registry import StreamRegistry
 from service.settings import Settings
 
 logger = logging.getLogger("service")
+
+
+def intra_op_threads_for(settings: Settings) -> int:
+    """The engine's intra-op threads: as set, or with several inference workers (and 0, "all
+    cores") the cores shared among them, so concurrent calls do not oversubscribe the machine."""
+    if settings.intra_op_threads or settings.inference_workers == 1:
+        return settings.intra_op_threads
+    return max(1, len(os.sched_getaffinity(0)) // settings.inference_workers)
 
 
 class Drainable(Protocol):
@@ -40,7 +49,7 @@ class ServiceContext:
     def create(cls, settings: Settings, engine: Engine | None = None) -> ServiceContext:
         engine = engine or Engine(
             settings.model,
-            settings.intra_op_threads,
+            intra_op_threads_for(settings),
             settings.inter_op_threads,
             settings.intra_op_spinning,
         )
@@ -51,6 +60,7 @@ class ServiceContext:
             max_batch_size=settings.max_batch_size,
             batch_wait_ms=settings.batch_wait_ms,
             observer=metrics.observe_batch,
+            workers=settings.inference_workers,
         )
         registry = StreamRegistry(settings.max_streams, settings.resume_ttl_s)
         pool = ThreadPoolExecutor(settings.decode_threads, thread_name_prefix="horizon-decode")

@@ -30,6 +30,12 @@ class Settings(BaseSettings):
         description="onnxruntime intra-op threads (0: onnxruntime's default, all cores)",
     )
     inter_op_threads: int = Field(default=1, ge=0, description="onnxruntime inter-op threads")
+    inference_workers: int = Field(
+        default=1,
+        ge=1,
+        description="threads calling the model at once, each on another stream's frame; with "
+        "intra_op_threads 0 each call then gets cores / workers intra-op threads",
+    )
     intra_op_spinning: bool = Field(
         default=False,
         description="onnxruntime's intra-op threads spin-wait between calls (its own default); "

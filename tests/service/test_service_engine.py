@@ -4,18 +4,22 @@ from __future__ import annotations
 
 import asyncio
 import json
+import os
+import threading
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import onnx
 import pytest
 from fastapi.testclient import TestClient
-from service_harness import Reference, assert_line, batch_tolerance_px, png_frames
+from service_harness import Reference, assert_line, batch_tolerance_px, make_settings, png_frames
 
 from horizon.model_metadata import METADATA_KEY
 from service.batching import InferenceScheduler
-from service.engine import Engine, ModelError
+from service.context import intra_op_threads_for
+from service.engine import Engine, ModelError, StepResult
 
 ClientFactory = Callable[..., TestClient]
 
@@ -132,6 +136,122 @@ def test_micro_batched_streams_match_their_references(
                 width, height = message["image_size"]
                 expected = references[s].step(data[s][0][i])
                 assert_line(message["horizon"], expected, tol=batch_tolerance_px(width, height))
+    finally:
+        for s in reversed(sockets):
+            s.__exit__(None, None, None)
+
+
+class _BarrierEngine:
+    """Stands in for an Engine: every call waits until ``parties`` calls are inside at once."""
+
+    max_batch_size = None
+
+    def __init__(self, parties: int) -> None:
+        self.barrier = threading.Barrier(parties, timeout=2.0)
+        self.inside_together = 0
+
+    def run(self, images: list[Any], states: list[Any]) -> list[StepResult]:
+        self.barrier.wait()  # raises BrokenBarrierError when the calls do not overlap
+        self.inside_together += 1
+        return [StepResult(float(i), 0.0, ()) for i in range(len(images))]
+
+
+def _step_all(scheduler: InferenceScheduler, count: int) -> list[StepResult | BaseException]:
+    async def go() -> list[StepResult | BaseException]:
+        image = np.zeros((2, 2, 3), np.uint8)
+        return await asyncio.gather(
+            *(scheduler.step(image, ()) for _ in range(count)), return_exceptions=True
+        )
+
+    try:
+        return asyncio.run(go())
+    finally:
+        scheduler.stop()
+
+
+def test_two_workers_run_two_streams_at_once() -> None:
+    engine = _BarrierEngine(2)
+    results = _step_all(InferenceScheduler(engine, workers=2), 2)  # type: ignore[arg-type]
+    assert all(isinstance(r, StepResult) for r in results)
+    assert engine.inside_together == 2
+
+
+def test_one_worker_runs_one_call_at_a_time() -> None:
+    engine = _BarrierEngine(2)
+    results = _step_all(InferenceScheduler(engine, workers=1), 2)  # type: ignore[arg-type]
+    assert all(isinstance(r, threading.BrokenBarrierError) for r in results)
+
+
+def test_workers_keep_each_streams_state_in_order(toy_models: dict[str, Path]) -> None:
+    engine = Engine(toy_models["temporal"], intra_op_threads=1)
+    scheduler = InferenceScheduler(engine, workers=3)
+    clips = [
+        [engine.prepare(f).image for f in png_frames(5, 200, 100, seed=60 + s)[0]] for s in range(4)
+    ]
+
+    async def stream(frames: list[Any]) -> list[float]:
+        state, offsets = engine.zero_state(), []
+        for image in frames:
+            result = await scheduler.step(image, state)
+            state = result.state
+            offsets.append(result.offset)
+        return offsets
+
+    async def all_streams() -> list[list[float]]:
+        return await asyncio.gather(*(stream(frames) for frames in clips))
+
+    try:
+        got = asyncio.run(all_streams())
+    finally:
+        scheduler.stop()
+    for frames, offsets in zip(clips, got, strict=True):
+        state, expected = engine.zero_state(), []
+        for image in frames:
+            (result,) = engine.run([image], [state])
+            state = result.state
+            expected.append(result.offset)
+        assert offsets == pytest.approx(expected, abs=1e-6)
+
+
+def test_stop_ends_every_worker_after_the_queued_steps() -> None:
+    engine = _BarrierEngine(1)
+    scheduler = InferenceScheduler(engine, workers=3)  # type: ignore[arg-type]
+    scheduler.start()
+    assert sum(t.name.startswith("horizon-inference") for t in threading.enumerate()) >= 3
+    scheduler.stop()
+    assert not [t for t in threading.enumerate() if t.name.startswith("horizon-inference")]
+    with pytest.raises(ValueError, match="at least 1"):
+        InferenceScheduler(engine, workers=0)  # type: ignore[arg-type]
+
+
+def test_workers_share_the_cores_unless_threads_are_set(toy_models: dict[str, Path]) -> None:
+    cores = len(os.sched_getaffinity(0))
+    model = toy_models["temporal"]
+    assert intra_op_threads_for(make_settings(model)) == 0
+    assert intra_op_threads_for(make_settings(model, inference_workers=2)) == max(1, cores // 2)
+    assert intra_op_threads_for(make_settings(model, inference_workers=64)) == 1
+    assert intra_op_threads_for(make_settings(model, inference_workers=2, intra_op_threads=3)) == 3
+
+
+def test_streams_over_several_workers_match_their_references(
+    client_factory: ClientFactory, toy_models: dict[str, Path]
+) -> None:
+    client = client_factory(inference_workers=2)
+    data = [png_frames(3, 320, 240, seed=70 + s) for s in range(3)]
+    references = [Reference(toy_models["temporal"]) for _ in data]
+    sockets = [client.websocket_connect("/v1/stream") for _ in data]
+    streams = [s.__enter__() for s in sockets]
+    try:
+        for ws in streams:
+            ws.send_text(json.dumps({"type": "start"}))
+            assert ws.receive_json()["type"] == "started"
+        for i in range(3):
+            for s, ws in enumerate(streams):
+                ws.send_bytes(data[s][1][i])
+            for s, ws in enumerate(streams):
+                message = ws.receive_json()
+                assert message["frame"] == i
+                assert_line(message["horizon"], references[s].step(data[s][0][i]))
     finally:
         for s in reversed(sockets):
             s.__exit__(None, None, None)
