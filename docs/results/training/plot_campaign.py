@@ -1,11 +1,12 @@
 """Learning curves of issue 15's campaign: validation AUC per set against training frames seen.
 
 Reads ``runs/campaign/<run>/epochs.csv`` (written by ``horizon train``), copies each into
-``docs/results/training/campaign_<run>_epochs.csv`` and draws ``campaign_learning_curve.png``: one
+``docs/results/training/campaign_<run>_epochs.csv`` and draws the stage's figure
+(``campaign_learning_curve.png`` for stage 3, ``campaign_s4_learning_curve.png`` for stage 4): one
 panel per validation set plus the selection score (their mean), a line per run, frames seen
 (optimiser steps x frames per step) on the x axis and the CPU-hours of each point in the legend.
 
-    .venv/bin/python docs/results/training/plot_campaign.py [RUN ...]
+    .venv/bin/python docs/results/training/plot_campaign.py [--stage s3|s4] [RUN ...]
 """
 
 from __future__ import annotations
@@ -19,41 +20,82 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 RUNS = HERE.parents[2] / "runs" / "campaign"
 FRAMES_PER_STEP = 16  # B = 2 clips x S = 8 frames (docs/results/train_campaign.sh)
-SHORT = {
-    "data_cache/odometry/paper/odometry_04_image_2": "odometry 04 as recorded",
-    "data_cache/odometry04_remount_paper": "odometry 04 re-mounted",
-    "data_cache/synth_val": "synthetic validation",
+# Each stage's validation sets: (the epochs.csv key, the panel's title, the evaluation folder).
+SETS = {
+    "s3": [
+        (
+            "data_cache/odometry/paper/odometry_04_image_2",
+            "odometry 04 as recorded",
+            "odometry_04_image_2",
+        ),
+        (
+            "data_cache/odometry04_remount_paper",
+            "odometry 04 re-mounted",
+            "odometry04_remount_paper",
+        ),
+        ("data_cache/synth_val", "synthetic validation", "synth_val"),
+    ],
+    "s4": [
+        (
+            "data_cache/odometry/paper/odometry_04_image_2",
+            "odometry 04 as recorded",
+            "odometry_04_image_2",
+        ),
+        (
+            "data_cache/odometry/paper/odometry_06_image_0",
+            "odometry 06 as recorded",
+            "odometry_06_image_0",
+        ),
+        (
+            "data_cache/odometry04_remount_paper",
+            "odometry 04 re-mounted",
+            "odometry04_remount_paper",
+        ),
+        (
+            "data_cache/odometry06_remount_paper",
+            "odometry 06 re-mounted",
+            "odometry06_remount_paper",
+        ),
+        ("data_cache/synth_val", "synthetic validation", "synth_val"),
+    ],
 }
+FIGURES = {"s3": "campaign_learning_curve.png", "s4": "campaign_s4_learning_curve.png"}
+
+
+# a stage's runs, by their folder names under runs/campaign/ (stage 4's end in _s4)
+def stage_of(run: str) -> str:
+    return "s4" if run.endswith("_s4") else "s3"
 
 
 # Runs that start from the stage-1 weights get a point at 0 frames: the stage-1 model on the same
-# three validation sets, measured by `horizon evaluate` (runs/eval_stage1/<set>/metrics.json; its
-# "model" row is the stage-1 default, "single" the stage-1 twin).
-STAGE1_EVALS = HERE.parents[2] / "runs" / "eval_stage1"
-STAGE1_SETS = {
-    "odometry 04 as recorded": "odometry_04_image_2",
-    "odometry 04 re-mounted": "odometry04_remount_paper",
-    "synthetic validation": "synth_val",
+# validation sets, measured by `horizon evaluate` (runs/<folder>/<set>/metrics.json; its "model"
+# row is the stage-1 default, "single" the stage-1 twin).
+STAGE1_EVALS = {"s3": "eval_stage1", "s4": "eval_s4"}
+STAGE1_ROWS = {
+    "default_s1": "model",
+    "twin_s1": "single",
+    "default_s4": "model",
+    "twin_s4": "single",
 }
-STAGE1_ROWS = {"default_s1": "model", "twin_s1": "single"}
 
 
-def stage1_start(run: str) -> dict[str, float] | None:
+def stage1_start(run: str, stage: str) -> dict[str, float] | None:
     """The 0-frames point of a run initialised from stage 1, when its evaluations exist."""
     row = STAGE1_ROWS.get(run)
     if row is None:
         return None
     point: dict[str, float] = {"frames": 0.0, "hours": 0.0}
-    for panel, folder in STAGE1_SETS.items():
-        path = STAGE1_EVALS / folder / "metrics.json"
+    for _, panel, folder in SETS[stage]:
+        path = HERE.parents[2] / "runs" / STAGE1_EVALS[stage] / folder / "metrics.json"
         if not path.is_file():
             return None
         point[panel] = float(json.loads(path.read_text())["methods"][row]["auc_horizon"])
-    point["score"] = sum(point[p] for p in STAGE1_SETS) / len(STAGE1_SETS)
+    point["score"] = sum(point[p] for _, p, _ in SETS[stage]) / len(SETS[stage])
     return point
 
 
-def read_run(path: Path) -> list[dict[str, float]]:
+def read_run(path: Path, stage: str) -> list[dict[str, float]]:
+    short = {key: panel for key, panel, _ in SETS[stage]}
     rows = []
     with path.open() as fh:
         for row in csv.DictReader(fh):
@@ -63,7 +105,7 @@ def read_run(path: Path) -> list[dict[str, float]]:
                     "frames": float(int(row["global_step"]) * FRAMES_PER_STEP),
                     "hours": float(row["elapsed_s"]) / 3600.0,
                     "score": float(row["val_auc"]),
-                    **{SHORT.get(k, k): float(v) for k, v in by_set.items()},
+                    **{short.get(k, k): float(v) for k, v in by_set.items()},
                 }
             )
     return rows
@@ -75,16 +117,21 @@ def main(argv: list[str]) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    names = argv or sorted(p.name for p in RUNS.iterdir() if (p / "epochs.csv").is_file())
+    stage = "s3"
+    if argv[:1] == ["--stage"]:
+        stage, argv = argv[1], argv[2:]
+    names = argv or sorted(
+        p.name for p in RUNS.iterdir() if (p / "epochs.csv").is_file() and stage_of(p.name) == stage
+    )
     runs = {}
     for name in names:
         source = RUNS / name / "epochs.csv"
         shutil.copyfile(source, HERE / f"campaign_{name}_epochs.csv")
-        start = stage1_start(name)
-        runs[name] = ([start] if start else []) + read_run(source)
+        start = stage1_start(name, stage)
+        runs[name] = ([start] if start else []) + read_run(source, stage)
         if start:
             (HERE / f"campaign_{name}_start.json").write_text(json.dumps(start, indent=2) + "\n")
-    panels = ["score", *SHORT.values()]
+    panels = ["score", *(panel for _, panel, _ in SETS[stage])]
     fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.6), sharey=True)
     for ax, panel in zip(axes, panels, strict=True):
         for name, rows in runs.items():
@@ -93,13 +140,14 @@ def main(argv: list[str]) -> int:
                 continue
             hours = float(rows[-1]["hours"])
             ax.plot(*zip(*points, strict=True), marker="o", ms=3, label=f"{name} ({hours:.1f} h)")
-        ax.set_title("selection score (mean of the three)" if panel == "score" else panel)
+        count = len(SETS[stage])
+        ax.set_title(f"selection score (mean of the {count})" if panel == "score" else panel)
         ax.set_xlabel("training frames seen")
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("validation AUC (%)")
     axes[0].legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(HERE / "campaign_learning_curve.png", dpi=90)
+    fig.savefig(HERE / FIGURES[stage], dpi=90)
     for name, rows in runs.items():
         best = max(rows, key=lambda r: r["score"])
         print(
