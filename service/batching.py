@@ -7,9 +7,12 @@ micro-batching off each call carries one frame. ``bench/service.py`` measures bo
 default (:attr:`service.settings.Settings.micro_batching`).
 
 With ``workers > 1`` several threads take requests from one queue and call the (thread-safe)
-onnxruntime session at once: different streams' frames run side by side, each on fewer intra-op
-threads (:attr:`service.settings.Settings.inference_workers`). A stream's own steps stay in order
-because it waits for one step's answer before it queues the next.
+onnxruntime sessions at once: different streams' frames run side by side
+(:attr:`service.settings.Settings.inference_workers`). Given a ``parallel_engine`` (the same model
+on fewer intra-op threads), a call that finds no other call running and nothing queued runs on
+``engine`` (all cores: the lowest latency for one stream); the others run on ``parallel_engine``,
+so under load each core runs its own frame instead of sharing every frame's convolutions. A
+stream's own steps stay in order because it waits for one step's answer before it queues the next.
 """
 
 from __future__ import annotations
@@ -55,6 +58,8 @@ class InferenceScheduler:
         observer: called with ``(batch_size, seconds)`` after each call (metrics); from any
             worker thread.
         workers: threads calling the engine at once.
+        parallel_engine: the same model for calls made while another is running (see above);
+            ``None``: every call uses ``engine``.
     """
 
     def __init__(
@@ -65,11 +70,14 @@ class InferenceScheduler:
         batch_wait_ms: float = 0.0,
         observer: BatchObserver | None = None,
         workers: int = 1,
+        parallel_engine: Engine | None = None,
     ) -> None:
         if workers < 1:
             raise ValueError(f"workers must be at least 1, got {workers}")
         self.engine = engine
         self.workers = workers
+        self.parallel_engine = parallel_engine if workers > 1 else None
+        self._running = 0  # calls in progress (guarded by _lock)
         limit = max_batch_size if micro_batching else 1
         if engine.max_batch_size is not None:
             limit = min(limit, engine.max_batch_size)
@@ -134,18 +142,31 @@ class InferenceScheduler:
             batch.append(item)
         return batch, False
 
+    def _claim(self) -> Engine:
+        """The engine for the call about to start: ``engine`` when it is the only one."""
+        with self._lock:
+            alone = self._running == 0 and self._queue.empty()
+            self._running += 1
+        if alone or self.parallel_engine is None:
+            return self.engine
+        return self.parallel_engine
+
     def _work(self) -> None:
         while True:
             first = self._queue.get()
             if first is None:
                 return
             batch, stopping = self._collect(first) if self.max_batch_size > 1 else ([first], False)
+            engine = self._claim()
             started = time.perf_counter()
             results: list[StepResult] | BaseException
             try:
-                results = self.engine.run([r.image for r in batch], [r.state for r in batch])
+                results = engine.run([r.image for r in batch], [r.state for r in batch])
             except Exception as exc:  # delivered to every waiting stream
                 results = exc
+            finally:
+                with self._lock:
+                    self._running -= 1
             elapsed = time.perf_counter() - started
             if self.observer is not None:
                 self.observer(len(batch), elapsed)

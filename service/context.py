@@ -19,11 +19,12 @@ from service.settings import Settings
 logger = logging.getLogger("service")
 
 
-def intra_op_threads_for(settings: Settings) -> int:
-    """The engine's intra-op threads: as set, or with several inference workers (and 0, "all
-    cores") the cores shared among them, so concurrent calls do not oversubscribe the machine."""
+def parallel_threads(settings: Settings) -> int | None:
+    """Intra-op threads of the second session that several inference workers use while another
+    call runs: the cores shared among the workers. ``None`` (no second session) with one worker,
+    or when ``intra_op_threads`` is set (every call then uses those)."""
     if settings.intra_op_threads or settings.inference_workers == 1:
-        return settings.intra_op_threads
+        return None
     return max(1, len(os.sched_getaffinity(0)) // settings.inference_workers)
 
 
@@ -47,9 +48,15 @@ class ServiceContext:
 
     @classmethod
     def create(cls, settings: Settings, engine: Engine | None = None) -> ServiceContext:
+        threads = parallel_threads(settings)
+        parallel = None
+        if engine is None and threads is not None:
+            parallel = Engine(
+                settings.model, threads, settings.inter_op_threads, settings.intra_op_spinning
+            )
         engine = engine or Engine(
             settings.model,
-            intra_op_threads_for(settings),
+            settings.intra_op_threads,
             settings.inter_op_threads,
             settings.intra_op_spinning,
         )
@@ -61,6 +68,7 @@ class ServiceContext:
             batch_wait_ms=settings.batch_wait_ms,
             observer=metrics.observe_batch,
             workers=settings.inference_workers,
+            parallel_engine=parallel,
         )
         registry = StreamRegistry(settings.max_streams, settings.resume_ttl_s)
         pool = ThreadPoolExecutor(settings.decode_threads, thread_name_prefix="horizon-decode")

@@ -34,7 +34,8 @@ class Settings(BaseSettings):
         default=1,
         ge=1,
         description="threads calling the model at once, each on another stream's frame; with "
-        "intra_op_threads 0 each call then gets cores / workers intra-op threads",
+        "intra_op_threads 0 a call that runs alone uses all cores and the others run on a second "
+        "session with cores / workers threads",
     )
     intra_op_spinning: bool = Field(
         default=False,

@@ -18,7 +18,7 @@ from service_harness import Reference, assert_line, batch_tolerance_px, make_set
 
 from horizon.model_metadata import METADATA_KEY
 from service.batching import InferenceScheduler
-from service.context import intra_op_threads_for
+from service.context import ServiceContext, parallel_threads
 from service.engine import Engine, ModelError, StepResult
 
 ClientFactory = Callable[..., TestClient]
@@ -227,10 +227,59 @@ def test_stop_ends_every_worker_after_the_queued_steps() -> None:
 def test_workers_share_the_cores_unless_threads_are_set(toy_models: dict[str, Path]) -> None:
     cores = len(os.sched_getaffinity(0))
     model = toy_models["temporal"]
-    assert intra_op_threads_for(make_settings(model)) == 0
-    assert intra_op_threads_for(make_settings(model, inference_workers=2)) == max(1, cores // 2)
-    assert intra_op_threads_for(make_settings(model, inference_workers=64)) == 1
-    assert intra_op_threads_for(make_settings(model, inference_workers=2, intra_op_threads=3)) == 3
+    assert parallel_threads(make_settings(model)) is None
+    assert parallel_threads(make_settings(model, inference_workers=2)) == max(1, cores // 2)
+    assert parallel_threads(make_settings(model, inference_workers=64)) == 1
+    assert parallel_threads(make_settings(model, inference_workers=2, intra_op_threads=3)) is None
+    context = ServiceContext.create(make_settings(model, inference_workers=2))
+    try:
+        assert context.scheduler.parallel_engine is not None
+        assert context.scheduler.parallel_engine is not context.engine
+    finally:
+        context.close()
+    context = ServiceContext.create(make_settings(model))
+    try:
+        assert context.scheduler.parallel_engine is None
+    finally:
+        context.close()
+
+
+class _NamedEngine:
+    """Records which session ran each call; calls of ``overlap`` wait for each other."""
+
+    max_batch_size = None
+
+    def __init__(self, name: str, used: list[str], barrier: threading.Barrier | None) -> None:
+        self.name, self.used, self.barrier = name, used, barrier
+
+    def run(self, images: list[Any], states: list[Any]) -> list[StepResult]:
+        self.used.append(self.name)
+        if self.barrier is not None:
+            self.barrier.wait()
+        return [StepResult(0.0, 0.0, ()) for _ in images]
+
+
+def test_a_call_alone_runs_on_all_cores_and_concurrent_ones_on_the_parallel_session() -> None:
+    used: list[str] = []
+    solo, parallel = _NamedEngine("solo", used, None), _NamedEngine("parallel", used, None)
+    scheduler = InferenceScheduler(solo, workers=2, parallel_engine=parallel)  # type: ignore[arg-type]
+
+    async def one_at_a_time() -> None:
+        for _ in range(5):
+            await scheduler.step(np.zeros((2, 2, 3), np.uint8), ())
+
+    try:
+        asyncio.run(one_at_a_time())
+    finally:
+        scheduler.stop()
+    assert used == ["solo"] * 5
+    used.clear()
+    barrier = threading.Barrier(2, timeout=2.0)
+    solo.barrier = parallel.barrier = barrier
+    results = _step_all(InferenceScheduler(solo, workers=2, parallel_engine=parallel), 2)  # type: ignore[arg-type]
+    assert all(isinstance(r, StepResult) for r in results)  # the two calls overlapped
+    assert "parallel" in used and len(used) == 2
+    assert InferenceScheduler(solo, workers=1, parallel_engine=parallel).parallel_engine is None  # type: ignore[arg-type]
 
 
 def test_streams_over_several_workers_match_their_references(
