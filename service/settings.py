@@ -31,11 +31,12 @@ class Settings(BaseSettings):
     )
     inter_op_threads: int = Field(default=1, ge=0, description="onnxruntime inter-op threads")
     inference_workers: int = Field(
-        default=1,
+        default=2,
         ge=1,
         description="threads calling the model at once, each on another stream's frame; with "
         "intra_op_threads 0 a call that runs alone uses all cores and the others run on a second "
-        "session with cores / workers threads",
+        "session with cores / workers threads (2: bench/load.py measured more answered frames and "
+        "fewer drops at 4-16 streams than 1, and no slower at 1 stream; docs/load.md)",
     )
     intra_op_spinning: bool = Field(
         default=False,

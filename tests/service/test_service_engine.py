@@ -227,8 +227,8 @@ def test_stop_ends_every_worker_after_the_queued_steps() -> None:
 def test_workers_share_the_cores_unless_threads_are_set(toy_models: dict[str, Path]) -> None:
     cores = len(os.sched_getaffinity(0))
     model = toy_models["temporal"]
-    assert parallel_threads(make_settings(model)) is None
-    assert parallel_threads(make_settings(model, inference_workers=2)) == max(1, cores // 2)
+    assert parallel_threads(make_settings(model, inference_workers=1)) is None
+    assert parallel_threads(make_settings(model)) == max(1, cores // 2)  # the default: 2 workers
     assert parallel_threads(make_settings(model, inference_workers=64)) == 1
     assert parallel_threads(make_settings(model, inference_workers=2, intra_op_threads=3)) is None
     context = ServiceContext.create(make_settings(model, inference_workers=2))
@@ -237,7 +237,7 @@ def test_workers_share_the_cores_unless_threads_are_set(toy_models: dict[str, Pa
         assert context.scheduler.parallel_engine is not context.engine
     finally:
         context.close()
-    context = ServiceContext.create(make_settings(model))
+    context = ServiceContext.create(make_settings(model, inference_workers=1))
     try:
         assert context.scheduler.parallel_engine is None
     finally:
