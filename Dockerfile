@@ -27,8 +27,7 @@ FROM ${PYTHON_IMAGE} AS runtime
 RUN useradd --create-home --uid 10001 --shell /usr/sbin/nologin horizon
 COPY --from=build /opt/horizon /opt/horizon
 COPY models/default.onnx /opt/models/default.onnx
-# The int8 copy (qualified at export: models/MODEL_CARD.md); serve it with HORIZON_MODEL=/opt/models/default_int8.onnx.
-COPY models/default_int8.onnx /opt/models/default_int8.onnx
+# No int8 copy: none of the current default's int8 candidates qualified at export (models/MODEL_CARD.md).
 ENV PATH=/opt/horizon/bin:$PATH \
     PYTHONUNBUFFERED=1 \
     HORIZON_MODEL=/opt/models/default.onnx \

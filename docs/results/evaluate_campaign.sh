@@ -18,7 +18,7 @@ EVAL=(.venv/bin/horizon evaluate --model "$MODEL" --single "$SINGLE" --name "tch
       "stage-1 twin=$STAGE1_TWIN" "stage-3 default=models/campaign/tchl_effnet_s3.onnx"
       --train-mean-from $MEAN
       --vp --prediction-cache runs/prediction_cache --max-plots 3 --threads "${THREADS:-2}")
-R=docs/results
+R=${R:-docs/results}  # another folder: a dry run that fills the prediction cache
 # validation (the selection rule's sets)
 "${EVAL[@]}" --data data_cache/odometry/paper/odometry_04_image_2 --out $R/odometry04 \
     --title "KITTI odometry 04 as recorded (another mount; validation)"
@@ -42,4 +42,4 @@ R=docs/results
 "${EVAL[@]}" --data data_cache/synth_test --out $R/synth_test \
     --title "Held-out synthetic test sequences (8 x 64, 621x188 and 640x360)"
 rm -f $R/synth_test/per_frame.csv  # regenerate rather than commit
-.venv/bin/python $R/summary.py
+if [ "$R" = docs/results ]; then .venv/bin/python $R/summary.py; fi
