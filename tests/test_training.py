@@ -128,6 +128,22 @@ def test_a_run_writes_checkpoints_logs_and_the_loss_curve(tiny: Path, tmp_path: 
     assert "optimizer" not in best and best["best_auc"] >= 0
 
 
+def test_keep_epochs_keeps_every_epochs_weights(tiny: Path, tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    assert training.main(_argv(tiny, out, "--keep-epochs")) == 0
+    kept = sorted(p.name for p in (out / "epochs").iterdir())
+    assert kept == ["epoch_001.pt", "epoch_002.pt"]
+    _assert_same(_weights(out / "epochs" / "epoch_002.pt"), _weights(out / "last.pt"))
+    _, extra = load_checkpoint(out / "epochs" / "epoch_001.pt")
+    assert extra["epoch"] == 1 and "optimizer" not in extra
+
+
+def test_a_plain_run_keeps_no_epoch_files(tiny: Path, tmp_path: Path) -> None:
+    out = tmp_path / "plain"
+    assert training.main(_argv(tiny, out, "--epochs", "1")) == 0
+    assert not (out / "epochs").exists()
+
+
 def test_resume_refuses_other_settings(tiny: Path, tmp_path: Path) -> None:
     out = tmp_path / "run"
     assert training.main(_argv(tiny, out, "--max-steps", "1")) == 0

@@ -29,7 +29,8 @@ stem="backbone._conv_stem backbone._bn0"
 blocks() { for i in $(seq 0 "$1"); do printf ' backbone._blocks.%d.' "$i"; done; }
 COMMON="--data $MIX --val $VAL --batch-sequences 2 --clip-length 8 --clips-per-epoch 160 \
  --workers 1 --threads 1 --preload --cache-mb 1500 --bn freeze-all --clip-grad 5 \
- --optimizer adamw --lr 0.0005 --weight-decay 0.01 --warmup-steps 50 --seed 3 --quiet --resume"
+ --optimizer adamw --lr 0.0005 --weight-decay 0.01 --warmup-steps 50 --seed 3 --quiet --resume \
+ --keep-epochs"
 run=$1; shift
 case $run in
   default) args="--preset tchl_effnet --freeze-prefix $stem $(blocks 2)";;

@@ -95,6 +95,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--max-steps", type=int, default=0, help="stop (resumably) at this step")
     parser.add_argument("--checkpoint-minutes", type=float, default=5.0, help="mid-epoch saves")
+    parser.add_argument(
+        "--keep-epochs",
+        action="store_true",
+        help="also keep every epoch's weights as OUT/epochs/epoch_NNN.pt (for weight averaging: "
+        "python -m horizon.models.average)",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     return parser
 

@@ -396,6 +396,9 @@ class Trainer:
         if args.val and math.isfinite(val_auc) and val_auc > self.best_auc:
             self.best_auc = val_auc
             save_checkpoint(self.out / "best.pt", self.model, **self._extra(full=False))
+        if args.keep_epochs:
+            name = f"epoch_{self.epoch:03d}.pt"
+            save_checkpoint(self.out / "epochs" / name, self.model, **self._extra(full=False))
         self._fit_to_budget()
         self.save_last()
         self._plot()
