@@ -25,6 +25,11 @@ $H rotate --src data_cache/kitti/paper/2011_09_26_drive_0005 --out data_cache/ki
 $H crop --src data_cache/kitti0005_remount --out data_cache/kitti0005_remount_16x9 --aspect 16:9
 $H rotate --src data_cache/odometry/paper/odometry_04_image_2 --out data_cache/odometry04_remount_paper \
     --mode remount --seed 4 --copies 6
+# stage 4 validates on sequence 06 re-mounted too; stage 5 on drive 0013 re-mounted (2 copies)
+$H rotate --src data_cache/odometry/paper/odometry_06_image_0 --out data_cache/odometry06_remount_paper \
+    --mode remount --seed 6 --copies 6
+$H rotate --src data_cache/kitti/paper/2011_09_26_drive_0013 --out data_cache/kitti0013_remount_paper \
+    --mode remount --seed 13 --copies 2
 # synthetic drives: training, validation (a few sequences) and test, disjoint seeds; textures from
 # the training drives only
 TEX="$S/yud/YorkUrbanDB $S/kitti_raw/2011_09_26/2011_09_26_drive_0009_sync/image_02/data"

@@ -2,6 +2,8 @@
 # Issue 15's training campaign (split and selection rule: docs/results/campaign.md). Re-run with the
 # same arguments to resume a run (--resume). Usage: train_campaign.sh RUN [extra horizon-train args]
 #   RUN: default (tchl_effnet), twin (single_effnet): stem + blocks 0-2 frozen, every BatchNorm frozen
+#   (stage 1 weights: python -m model_export.recover models/campaign/stage1_default.onnx
+#    --out runs/stage1/default.pt, and stage1_single.onnx -> runs/stage1/single.pt)
 #   The first probes (freeze through block 2 or 10, backbone BatchNorm frozen only) were
 #   default_a / default_b / twin_a with --bn freeze (docs/results/campaign.md).
 set -euo pipefail
@@ -25,6 +27,16 @@ OP=data_cache/odometry/paper
 VAL4="$OP/odometry_04_image_2 $OP/odometry_06_image_0 data_cache/odometry04_remount_paper \
  data_cache/odometry06_remount_paper data_cache/synth_val"
 S4="--lr 0.0001 --warmup-steps 50 --epochs 14 --clips-per-epoch 240 --checkpoint-minutes 5"
+# Stage 5 (session 4, continued next session): both mounts on both sides, each drive on one side.
+# Train: drive 0009 (2011_09_26) and sequence 06 (2011_09_30); validate: drive 0013 (2011_09_26)
+# and sequence 04 (2011_09_30), as recorded and re-mounted, plus synth_val.
+MIX5="data_cache/synth_train:0.15 $K/2011_09_26_drive_0009:0.05 $O/odometry_06_image_0:0.04 \
+ rotate:$K/2011_09_26_drive_0009:0.16 rotate:${K}_16x9/2011_09_26_drive_0009:0.07 \
+ rotate:$O/odometry_06_image_0:0.16 rotate:${O}_16x9/odometry_06_image_0:0.07 \
+ rotate:data_cache/yud/train:0.30"
+VAL5="data_cache/kitti/paper/2011_09_26_drive_0013 data_cache/kitti0013_remount_paper \
+ $OP/odometry_04_image_2 data_cache/odometry04_remount_paper data_cache/synth_val"
+S5="--lr 0.0001 --warmup-steps 50 --epochs 8 --clips-per-epoch 240 --checkpoint-minutes 5"
 stem="backbone._conv_stem backbone._bn0"
 blocks() { for i in $(seq 0 "$1"); do printf ' backbone._blocks.%d.' "$i"; done; }
 COMMON="--data $MIX --val $VAL --batch-sequences 2 --clip-length 8 --clips-per-epoch 160 \
@@ -43,10 +55,14 @@ case $run in
   # stage 4: the mount split, a lower peak lr and a longer cosine, from the stage-1 weights
   default_s4) args="--preset tchl_effnet --freeze-prefix $stem $(blocks 2) --init-from runs/stage1/default.pt";;
   twin_s4) args="--preset single_effnet --freeze-prefix $stem $(blocks 2) --init-from runs/stage1/single.pt";;
+  # stage 5: both mounts on both sides of the split, from the stage-1 weights
+  default_s5) args="--preset tchl_effnet --freeze-prefix $stem $(blocks 2) --init-from runs/stage1/default.pt";;
+  twin_s5) args="--preset single_effnet --freeze-prefix $stem $(blocks 2) --init-from runs/stage1/single.pt";;
   *) echo "unknown run $run" >&2; exit 2;;
 esac
 case $run in
   *_s4) COMMON="${COMMON/--data $MIX --val $VAL/--data $MIX4 --val $VAL4} $S4";;
+  *_s5) COMMON="${COMMON/--data $MIX --val $VAL/--data $MIX5 --val $VAL5} $S5";;
 esac
 # shellcheck disable=SC2086
 exec .venv/bin/horizon train $args $COMMON --out runs/campaign/$run "$@"
