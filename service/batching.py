@@ -91,8 +91,10 @@ class InferenceScheduler:
 
     # -- lifecycle --------------------------------------------------------------------------------
     def start(self) -> None:
+        """Start the workers unless they run (every step calls this; :meth:`stop` ends them)."""
+        if self._threads:
+            return
         with self._lock:
-            self._threads = [t for t in self._threads if t.is_alive()]
             while len(self._threads) < self.workers:
                 thread = threading.Thread(
                     target=self._work, name=f"horizon-inference-{len(self._threads)}", daemon=True

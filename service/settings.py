@@ -36,7 +36,7 @@ class Settings(BaseSettings):
         description="threads calling the model at once, each on another stream's frame; with "
         "intra_op_threads 0 a call that runs alone uses all cores and the others run on a second "
         "session with cores / workers threads (2: bench/load.py measured more answered frames and "
-        "fewer drops at 4-16 streams than 1, and no slower at 1 stream; docs/load.md)",
+        "fewer drops at 8 and 16 streams than 1, and no slower at 1 and 4; docs/load.md)",
     )
     intra_op_spinning: bool = Field(
         default=False,

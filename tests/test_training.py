@@ -109,6 +109,7 @@ def test_a_run_writes_checkpoints_logs_and_the_loss_curve(tiny: Path, tmp_path: 
     assert training.main(_argv(tiny, out)) == 0
     for name in ("last.pt", "best.pt", "steps.csv", "epochs.csv", "loss.png", "train.log"):
         assert (out / name).is_file(), name
+    assert not (out / "epochs").exists()  # only with --keep-epochs
     with (out / "epochs.csv").open() as fh:
         rows = list(csv.DictReader(fh))
     assert [int(r["epoch"]) for r in rows] == [1, 2]
@@ -136,12 +137,6 @@ def test_keep_epochs_keeps_every_epochs_weights(tiny: Path, tmp_path: Path) -> N
     _assert_same(_weights(out / "epochs" / "epoch_002.pt"), _weights(out / "last.pt"))
     _, extra = load_checkpoint(out / "epochs" / "epoch_001.pt")
     assert extra["epoch"] == 1 and "optimizer" not in extra
-
-
-def test_a_plain_run_keeps_no_epoch_files(tiny: Path, tmp_path: Path) -> None:
-    out = tmp_path / "plain"
-    assert training.main(_argv(tiny, out, "--epochs", "1")) == 0
-    assert not (out / "epochs").exists()
 
 
 def test_resume_refuses_other_settings(tiny: Path, tmp_path: Path) -> None:

@@ -39,30 +39,28 @@ VAL5="data_cache/kitti/paper/2011_09_26_drive_0013 data_cache/kitti0013_remount_
 S5="--lr 0.0001 --warmup-steps 50 --epochs 8 --clips-per-epoch 240 --checkpoint-minutes 5"
 stem="backbone._conv_stem backbone._bn0"
 blocks() { for i in $(seq 0 "$1"); do printf ' backbone._blocks.%d.' "$i"; done; }
-COMMON="--data $MIX --val $VAL --batch-sequences 2 --clip-length 8 --clips-per-epoch 160 \
+COMMON="--batch-sequences 2 --clip-length 8 --clips-per-epoch 160 \
  --workers 1 --threads 1 --preload --cache-mb 1500 --bn freeze-all --clip-grad 5 \
  --optimizer adamw --lr 0.0005 --weight-decay 0.01 --warmup-steps 50 --seed 3 --quiet --resume \
  --keep-epochs"
 run=$1; shift
+# the model: default = tchl_effnet, twin = single_effnet; stem + blocks 0-2 frozen unless _b
 case $run in
-  default) args="--preset tchl_effnet --freeze-prefix $stem $(blocks 2)";;
-  twin) args="--preset single_effnet --freeze-prefix $stem $(blocks 2)";;
-  default_b) args="--preset tchl_effnet --freeze-prefix $stem $(blocks 10)";;
-  # from the stage-1 weights (recovered from the ONNX file shipped before issue 15):
-  #   python -m model_export.recover runs/stage1/default.onnx --out runs/stage1/default.pt
-  default_s1) args="--preset tchl_effnet --freeze-prefix $stem $(blocks 2) --init-from runs/stage1/default.pt";;
-  twin_s1) args="--preset single_effnet --freeze-prefix $stem $(blocks 2) --init-from runs/stage1/single.pt";;
-  # stage 4: the mount split, a lower peak lr and a longer cosine, from the stage-1 weights
-  default_s4) args="--preset tchl_effnet --freeze-prefix $stem $(blocks 2) --init-from runs/stage1/default.pt";;
-  twin_s4) args="--preset single_effnet --freeze-prefix $stem $(blocks 2) --init-from runs/stage1/single.pt";;
-  # stage 5: both mounts on both sides of the split, from the stage-1 weights
-  default_s5) args="--preset tchl_effnet --freeze-prefix $stem $(blocks 2) --init-from runs/stage1/default.pt";;
-  twin_s5) args="--preset single_effnet --freeze-prefix $stem $(blocks 2) --init-from runs/stage1/single.pt";;
+  default*) preset=tchl_effnet init=runs/stage1/default.pt;;
+  twin*) preset=single_effnet init=runs/stage1/single.pt;;
   *) echo "unknown run $run" >&2; exit 2;;
 esac
+freeze="$stem $(blocks 2)"
+[ "$run" = default_b ] && freeze="$stem $(blocks 10)"
+# the stage: its data, validation and settings (stage 3 from ImageNet or, _s1, from the stage-1
+# weights, recovered from the ONNX file shipped before issue 15; stages 4 and 5 from stage 1)
 case $run in
-  *_s4) COMMON="${COMMON/--data $MIX --val $VAL/--data $MIX4 --val $VAL4} $S4";;
-  *_s5) COMMON="${COMMON/--data $MIX --val $VAL/--data $MIX5 --val $VAL5} $S5";;
+  default|twin|default_b) stage="--data $MIX --val $VAL";;
+  *_s1) stage="--data $MIX --val $VAL --init-from $init";;
+  *_s4) stage="--data $MIX4 --val $VAL4 --init-from $init $S4";;
+  *_s5) stage="--data $MIX5 --val $VAL5 --init-from $init $S5";;
+  *) echo "unknown run $run" >&2; exit 2;;
 esac
 # shellcheck disable=SC2086
-exec .venv/bin/horizon train $args $COMMON --out runs/campaign/$run "$@"
+exec .venv/bin/horizon train --preset $preset --freeze-prefix $freeze $COMMON $stage \
+    --out runs/campaign/$run "$@"

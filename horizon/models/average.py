@@ -51,14 +51,14 @@ def average_checkpoints(
     states, record = [model.state_dict()], extra
     for path in paths[1:]:
         other, extra = load_checkpoint(path)
-        if extra.get("global_step", 0) > record.get("global_step", 0):
-            record = extra
         if other.config != model.config:
             raise ModelError(
                 f"average: {path} is a {other.config.name} checkpoint with another configuration "
                 f"than {paths[0]} ({model.config.name})"
             )
         states.append(other.state_dict())
+        if extra.get("global_step", 0) > record.get("global_step", 0):
+            record = extra
     averaged = {}
     for key, first in states[0].items():
         if first.is_floating_point():

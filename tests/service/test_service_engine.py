@@ -114,46 +114,62 @@ def test_scheduler_batches_concurrent_streams(toy_models: dict[str, Path]) -> No
         )
 
 
-def test_micro_batched_streams_match_their_references(
-    client_factory: ClientFactory, toy_models: dict[str, Path]
+def _streams_match_references(
+    client: TestClient, model: Path, sizes: list[int], steps: int, batched: bool
 ) -> None:
-    client = client_factory(micro_batching=True, max_batch_size=4, batch_wait_ms=5.0)
-    count = 3
-    data = [png_frames(4, 320 + 40 * s, 240, seed=50 + s) for s in range(count)]
-    references = [Reference(toy_models["temporal"]) for _ in range(count)]
-    sockets = [client.websocket_connect("/v1/stream") for _ in range(count)]
+    """Several websocket streams, one frame each per round: every answer is that stream's own line."""
+    data = [png_frames(steps, width, 240, seed=50 + s) for s, width in enumerate(sizes)]
+    references = [Reference(model) for _ in sizes]
+    sockets = [client.websocket_connect("/v1/stream") for _ in sizes]
     streams = [s.__enter__() for s in sockets]
     try:
         for ws in streams:
             ws.send_text(json.dumps({"type": "start"}))
             assert ws.receive_json()["type"] == "started"
-        for i in range(4):
+        for i in range(steps):
             for s, ws in enumerate(streams):
                 ws.send_bytes(data[s][1][i])
             for s, ws in enumerate(streams):
                 message = ws.receive_json()
                 assert message["frame"] == i
                 width, height = message["image_size"]
-                expected = references[s].step(data[s][0][i])
-                assert_line(message["horizon"], expected, tol=batch_tolerance_px(width, height))
+                tol = batch_tolerance_px(width, height) if batched else 1e-6
+                assert_line(message["horizon"], references[s].step(data[s][0][i]), tol=tol)
     finally:
         for s in reversed(sockets):
             s.__exit__(None, None, None)
 
 
-class _BarrierEngine:
-    """Stands in for an Engine: every call waits until ``parties`` calls are inside at once."""
+def test_micro_batched_streams_match_their_references(
+    client_factory: ClientFactory, toy_models: dict[str, Path]
+) -> None:
+    client = client_factory(micro_batching=True, max_batch_size=4, batch_wait_ms=5.0)
+    _streams_match_references(client, toy_models["temporal"], [320, 360, 400], 4, batched=True)
+
+
+def test_streams_over_several_workers_match_their_references(
+    client_factory: ClientFactory, toy_models: dict[str, Path]
+) -> None:
+    client = client_factory(inference_workers=2)
+    _streams_match_references(client, toy_models["temporal"], [320, 320, 320], 3, batched=False)
+
+
+class _FakeEngine:
+    """Stands in for an Engine: records each call under its name; with a barrier, every call
+    waits until the barrier's parties are inside at once (BrokenBarrierError when they are not)."""
 
     max_batch_size = None
 
-    def __init__(self, parties: int) -> None:
-        self.barrier = threading.Barrier(parties, timeout=2.0)
-        self.inside_together = 0
+    def __init__(self, name: str = "solo", used: list[str] | None = None, parties: int = 0) -> None:
+        self.name = name
+        self.used = used if used is not None else []
+        self.barrier = threading.Barrier(parties, timeout=2.0) if parties else None
 
     def run(self, images: list[Any], states: list[Any]) -> list[StepResult]:
-        self.barrier.wait()  # raises BrokenBarrierError when the calls do not overlap
-        self.inside_together += 1
-        return [StepResult(float(i), 0.0, ()) for i in range(len(images))]
+        self.used.append(self.name)
+        if self.barrier is not None:
+            self.barrier.wait()
+        return [StepResult(0.0, 0.0, ()) for _ in images]
 
 
 def _step_all(scheduler: InferenceScheduler, count: int) -> list[StepResult | BaseException]:
@@ -170,14 +186,14 @@ def _step_all(scheduler: InferenceScheduler, count: int) -> list[StepResult | Ba
 
 
 def test_two_workers_run_two_streams_at_once() -> None:
-    engine = _BarrierEngine(2)
+    engine = _FakeEngine(parties=2)
     results = _step_all(InferenceScheduler(engine, workers=2), 2)  # type: ignore[arg-type]
     assert all(isinstance(r, StepResult) for r in results)
-    assert engine.inside_together == 2
+    assert engine.used == ["solo", "solo"]
 
 
 def test_one_worker_runs_one_call_at_a_time() -> None:
-    engine = _BarrierEngine(2)
+    engine = _FakeEngine(parties=2)
     results = _step_all(InferenceScheduler(engine, workers=1), 2)  # type: ignore[arg-type]
     assert all(isinstance(r, threading.BrokenBarrierError) for r in results)
 
@@ -213,13 +229,16 @@ def test_workers_keep_each_streams_state_in_order(toy_models: dict[str, Path]) -
         assert offsets == pytest.approx(expected, abs=1e-6)
 
 
-def test_stop_ends_every_worker_after_the_queued_steps() -> None:
-    engine = _BarrierEngine(1)
+def test_stop_ends_every_worker_and_start_brings_them_back() -> None:
+    engine = _FakeEngine()
     scheduler = InferenceScheduler(engine, workers=3)  # type: ignore[arg-type]
     scheduler.start()
-    assert sum(t.name.startswith("horizon-inference") for t in threading.enumerate()) >= 3
+    threads = list(scheduler._threads)
+    assert len(threads) == 3 and all(t.is_alive() for t in threads)
     scheduler.stop()
-    assert not [t for t in threading.enumerate() if t.name.startswith("horizon-inference")]
+    assert not any(t.is_alive() for t in threads)
+    results = _step_all(scheduler, 4)  # steps after a stop start the workers again
+    assert all(isinstance(r, StepResult) for r in results) and len(engine.used) == 4
     with pytest.raises(ValueError, match="at least 1"):
         InferenceScheduler(engine, workers=0)  # type: ignore[arg-type]
 
@@ -244,24 +263,9 @@ def test_workers_share_the_cores_unless_threads_are_set(toy_models: dict[str, Pa
         context.close()
 
 
-class _NamedEngine:
-    """Records which session ran each call; calls of ``overlap`` wait for each other."""
-
-    max_batch_size = None
-
-    def __init__(self, name: str, used: list[str], barrier: threading.Barrier | None) -> None:
-        self.name, self.used, self.barrier = name, used, barrier
-
-    def run(self, images: list[Any], states: list[Any]) -> list[StepResult]:
-        self.used.append(self.name)
-        if self.barrier is not None:
-            self.barrier.wait()
-        return [StepResult(0.0, 0.0, ()) for _ in images]
-
-
 def test_a_call_alone_runs_on_all_cores_and_concurrent_ones_on_the_parallel_session() -> None:
     used: list[str] = []
-    solo, parallel = _NamedEngine("solo", used, None), _NamedEngine("parallel", used, None)
+    solo, parallel = _FakeEngine("solo", used), _FakeEngine("parallel", used)
     scheduler = InferenceScheduler(solo, workers=2, parallel_engine=parallel)  # type: ignore[arg-type]
 
     async def one_at_a_time() -> None:
@@ -274,33 +278,8 @@ def test_a_call_alone_runs_on_all_cores_and_concurrent_ones_on_the_parallel_sess
         scheduler.stop()
     assert used == ["solo"] * 5
     used.clear()
-    barrier = threading.Barrier(2, timeout=2.0)
-    solo.barrier = parallel.barrier = barrier
+    solo.barrier = parallel.barrier = threading.Barrier(2, timeout=2.0)
     results = _step_all(InferenceScheduler(solo, workers=2, parallel_engine=parallel), 2)  # type: ignore[arg-type]
     assert all(isinstance(r, StepResult) for r in results)  # the two calls overlapped
-    assert "parallel" in used and len(used) == 2
+    assert "parallel" in used and len(used) == 2  # the second call never runs on "solo"
     assert InferenceScheduler(solo, workers=1, parallel_engine=parallel).parallel_engine is None  # type: ignore[arg-type]
-
-
-def test_streams_over_several_workers_match_their_references(
-    client_factory: ClientFactory, toy_models: dict[str, Path]
-) -> None:
-    client = client_factory(inference_workers=2)
-    data = [png_frames(3, 320, 240, seed=70 + s) for s in range(3)]
-    references = [Reference(toy_models["temporal"]) for _ in data]
-    sockets = [client.websocket_connect("/v1/stream") for _ in data]
-    streams = [s.__enter__() for s in sockets]
-    try:
-        for ws in streams:
-            ws.send_text(json.dumps({"type": "start"}))
-            assert ws.receive_json()["type"] == "started"
-        for i in range(3):
-            for s, ws in enumerate(streams):
-                ws.send_bytes(data[s][1][i])
-            for s, ws in enumerate(streams):
-                message = ws.receive_json()
-                assert message["frame"] == i
-                assert_line(message["horizon"], references[s].step(data[s][0][i]))
-    finally:
-        for s in reversed(sockets):
-            s.__exit__(None, None, None)
