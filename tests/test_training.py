@@ -253,3 +253,115 @@ def test_freeze_all_keeps_every_batchnorm_statistic() -> None:
     assert all(torch.equal(b, m.running_mean) for b, m in zip(before, norms, strict=True))
     with pytest.raises(training.TrainingError, match="--bn"):
         training.set_batchnorm_mode(model, "sometimes")
+
+
+def test_ema_decay_warms_up_to_the_given_decay() -> None:
+    assert training.effective_decay(0.995, 1) == pytest.approx(2 / 11)
+    assert training.effective_decay(0.995, 90) == pytest.approx(91 / 100)
+    assert training.effective_decay(0.9, 1000) == pytest.approx(0.9)
+
+
+def test_weight_average_by_hand_and_swapping_restores_the_weights() -> None:
+    model = torch.nn.BatchNorm1d(2)
+    average = training.WeightAverage(model, decay=0.5)
+    with torch.no_grad():
+        model.weight.fill_(3.0)  # was 1
+        model.num_batches_tracked.fill_(7)
+    average.update(model)  # d_1 = min(0.5, 2/11) = 2/11: 2/11 * 1 + 9/11 * 3
+    assert average.weights["weight"].tolist() == pytest.approx([29 / 11] * 2)
+    assert int(average.weights["num_batches_tracked"]) == 7  # integers are copied
+    with torch.no_grad():
+        model.weight.fill_(-1.0)
+    with average.swapped_into(model):
+        assert model.weight.tolist() == pytest.approx([29 / 11] * 2)
+    assert model.weight.tolist() == [-1.0, -1.0]
+    with pytest.raises(ValueError, match="decay"):
+        training.WeightAverage(model, decay=1.0)
+
+
+def test_ema_files_hold_the_average_of_every_steps_weights_across_resumes(
+    tiny: Path, tmp_path: Path
+) -> None:
+    """``--ema`` run one step at a time (resuming each time): the saved averages equal the
+    recursion applied by hand to the weights after each step, and a straight run's."""
+    ema = ("--ema", "0.5", "--keep-epochs")
+    stepped = tmp_path / "stepped"
+    steps = []
+    for step in range(1, 7):
+        resume = ("--resume",) if step > 1 else ()
+        assert training.main(_argv(tiny, stepped, *ema, *resume, "--max-steps", str(step))) == 0
+        steps.append(_weights(stepped / "last.pt"))
+    from horizon.models import create_model
+
+    torch.manual_seed(0)  # the average starts from the weights before the first step (seed 0)
+    initial = create_model("tchl_resnet18", **training.parse_model_options(TINY_MODEL))
+    by_hand = {k: v.detach().clone() for k, v in initial.state_dict().items()}
+    expected = {}
+    for n, weights in enumerate(steps, start=1):
+        keep = training.effective_decay(0.5, n)
+        for key, value in weights.items():
+            if value.is_floating_point():
+                by_hand[key] = keep * by_hand[key] + (1 - keep) * value
+            else:
+                by_hand[key] = value.clone()
+        if n in (3, 6):  # epoch ends
+            expected[n] = {k: v.clone() for k, v in by_hand.items()}
+    head = next(k for k in steps[-1] if k.startswith("head") and k.endswith("weight"))
+    assert not torch.allclose(expected[6][head], steps[-1][head])  # an average, not the last
+    for n, name in ((3, "epoch_001_ema.pt"), (6, "epoch_002_ema.pt")):
+        saved = _weights(stepped / "epochs" / name)
+        for key, value in expected[n].items():
+            torch.testing.assert_close(saved[key], value, rtol=1e-5, atol=1e-6, msg=key)
+    _assert_same(_weights(stepped / "ema.pt"), _weights(stepped / "epochs" / "epoch_002_ema.pt"))
+    _, extra = load_checkpoint(stepped / "ema.pt")
+    assert extra["ema_updates"] == 6 and "optimizer" not in extra
+    straight = tmp_path / "straight"
+    assert training.main(_argv(tiny, straight, *ema)) == 0
+    _assert_same(_weights(straight / "ema.pt"), _weights(stepped / "ema.pt"))
+    _assert_same(_weights(straight / "last.pt"), steps[-1])  # the average never feeds back
+
+
+def test_ema_can_be_added_when_resuming_a_run_without_one(tiny: Path, tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    assert training.main(_argv(tiny, out, "--max-steps", "3")) == 0
+    assert not (out / "ema.pt").exists()
+    assert training.main(_argv(tiny, out, "--resume", "--ema", "0.9")) == 0
+    assert "the average starts at global step 3" in (out / "train.log").read_text()
+    _, extra = load_checkpoint(out / "ema.pt")
+    assert extra["ema_updates"] == 3
+    other = _argv(tiny, out, "--resume", "--ema", "0.5")  # the average's decay is a setting
+    with pytest.raises(training.TrainingError, match="ema"):
+        training.main(other)
+
+
+def test_sigterm_to_the_whole_process_group_stops_resumably(tiny: Path, tmp_path: Path) -> None:
+    """``kill -- -PGID`` reaches the data worker too, mid-epoch: it ignores the signal and the
+    run finishes its step, saves ``last.pt`` and exits 0 (a worker killed by it crashed the run)."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "run"
+    argv = _argv(tiny, out)
+    argv[argv.index("--workers") + 1] = "1"
+    argv[argv.index("--clips-per-epoch") + 1] = "400"  # 200 steps: the worker lives all along
+    command = [sys.executable, "-c", "import sys; from horizon import training; "
+               "sys.exit(training.main(sys.argv[1:]))", *argv]  # fmt: skip
+    process = subprocess.Popen(command, start_new_session=True, stderr=subprocess.PIPE, text=True)
+    steps = out / "steps.csv"
+    try:
+        deadline = time.monotonic() + 120
+        while not steps.is_file() or len(steps.read_text().splitlines()) < 6:
+            assert process.poll() is None and time.monotonic() < deadline
+            time.sleep(0.1)
+        os.killpg(process.pid, signal.SIGTERM)
+        _, stderr = process.communicate(timeout=120)
+    finally:
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGKILL)
+    assert process.returncode == 0, stderr
+    assert "stopping after this step" in stderr and "resume with --resume" in stderr
+    _, extra = load_checkpoint(out / "last.pt")
+    assert extra["epoch"] == 0 and extra["step_in_epoch"] >= 5

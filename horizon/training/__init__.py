@@ -18,14 +18,16 @@ continues from it exactly, mid-epoch included: the clip order is a permutation d
 ``(seed, epoch)`` and the data pipeline's augmentation from ``(seed, epoch, index)``, so a resumed
 run sees the same batches. ``OUT/best.pt`` holds the weights with the best validation score: the
 mean over the ``--val`` specs of each one's AUC (``epochs.csv`` has each in ``val_auc_by_set``).
+``--ema DECAY`` also keeps a moving average of the weights (:mod:`~horizon.training.ema`), saved
+as ``OUT/ema.pt`` at every epoch end (validation and ``best.pt`` stay on the trained weights).
 Logs: ``OUT/steps.csv`` (per step), ``OUT/epochs.csv`` (per epoch, with data-wait vs compute
 seconds), ``OUT/loss.png`` and ``OUT/train.log``.
 
 Modules: :mod:`~horizon.training.trainer` (the loop), :mod:`~horizon.training.schedule` (learning
 rate and clip order), :mod:`~horizon.training.checkpointing` (what ``last.pt`` holds, resume
-checks), :mod:`~horizon.training.runlog` (logs and plots), :mod:`~horizon.training.budget` (when to
-stop), :mod:`~horizon.training.validation`, :mod:`~horizon.training.model_setup` (what trains) and
-:mod:`~horizon.training.cli`.
+checks), :mod:`~horizon.training.ema` (the weight average), :mod:`~horizon.training.runlog` (logs
+and plots), :mod:`~horizon.training.budget` (when to stop), :mod:`~horizon.training.validation`,
+:mod:`~horizon.training.model_setup` (what trains) and :mod:`~horizon.training.cli`.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ from __future__ import annotations
 from horizon.training.budget import epochs_that_fit, stop_reason
 from horizon.training.checkpointing import RESUME_KEYS, check_resume
 from horizon.training.cli import build_parser, main
+from horizon.training.ema import WeightAverage, effective_decay
 from horizon.training.errors import TrainingError
 from horizon.training.model_setup import (
     freeze_parameters,
@@ -63,9 +66,11 @@ __all__ = [
     "RunLog",
     "Trainer",
     "TrainingError",
+    "WeightAverage",
     "build_parser",
     "check_resume",
     "default_lr",
+    "effective_decay",
     "epochs_that_fit",
     "freeze_parameters",
     "main",

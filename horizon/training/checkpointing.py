@@ -1,8 +1,8 @@
 """What a run's ``last.pt`` holds beyond the weights, and the check that a resume matches it.
 
 ``last.pt`` carries the optimiser, the RNG states, the counters (epoch, step within the epoch,
-global step), the planned epochs, the arguments and the history; ``best.pt`` the same without the
-optimiser and RNG states.
+global step), the planned epochs, the arguments, the history and, with ``--ema``, the weight
+average; ``best.pt`` the same without the optimiser, RNG states and average.
 """
 
 from __future__ import annotations
@@ -35,7 +35,10 @@ RESUME_KEYS = (
     "freeze_prefix",
     "channels_last",
     "optimizer",
+    "ema",
 )
+# Of those, these may be switched on at a resume of a run saved without them (then stay fixed).
+ADDABLE_KEYS = ("ema",)
 
 
 def rng_state() -> dict[str, Any]:
@@ -81,7 +84,9 @@ def check_resume(saved: dict[str, Any], args: argparse.Namespace, checkpoint: Pa
     differs = [
         f"{key}: saved {saved.get(key)!r}, now {current.get(key)!r}"
         for key in RESUME_KEYS
-        if key in saved and normalise(saved[key]) != normalise(current.get(key))
+        if key in saved
+        and normalise(saved[key]) != normalise(current.get(key))
+        and not (key in ADDABLE_KEYS and not saved[key])
     ]
     if differs:
         raise TrainingError(

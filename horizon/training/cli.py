@@ -101,6 +101,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="also keep every epoch's weights as OUT/epochs/epoch_NNN.pt (for weight averaging: "
         "python -m horizon.models.average)",
     )
+    parser.add_argument(
+        "--ema",
+        type=float,
+        default=0.0,
+        metavar="DECAY",
+        help="also keep an exponential moving average of the weights (e.g. 0.995), saved at epoch "
+        "ends as OUT/ema.pt (and epochs/epoch_NNN_ema.pt with --keep-epochs); validation and "
+        "best.pt stay on the trained weights; 0 = off",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     return parser
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import random
+import signal
 from collections.abc import Iterator
 from dataclasses import dataclass
 
@@ -68,6 +69,9 @@ def worker_init(worker_id: int) -> None:
     # (OpenCV is made single-threaded in the parent before any fork: calling cv2.setNumThreads in
     # a forked child whose parent already ran OpenCV's thread pool deadlocks.)
     torch.set_num_threads(1)
+    # A SIGTERM sent to the whole process group (kill -- -PGID, pkill -f) is the main process's to
+    # handle (finish the step, save last.pt); a worker dying of it would crash the run unsaved.
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     seed = torch.initial_seed() % 2**32
     np.random.seed(seed)
     random.seed(seed)

@@ -31,6 +31,7 @@ from horizon.training.checkpointing import (
     saved_arguments,
     set_rng_state,
 )
+from horizon.training.ema import WeightAverage
 from horizon.training.errors import TrainingError
 from horizon.training.model_setup import (
     freeze_parameters,
@@ -146,6 +147,14 @@ class Trainer:
                 trainable, lr=self.schedule(0), weight_decay=args.weight_decay
             )
         self.train_mean = TrainingMean.from_folders([parse_spec(s).path for s in args.data])
+        self.ema: WeightAverage | None = None
+        if args.ema:
+            self.ema = WeightAverage(self.model, args.ema, extra.get("ema"))
+            if extra and "ema" not in extra:
+                self.log(
+                    f"--ema {args.ema:g}: the average starts at global step "
+                    f"{int(extra['global_step'])} (the checkpoint holds none)"
+                )
         if extra:
             self.optimizer.load_state_dict(extra["optimizer"])
             self.epoch = int(extra["epoch"])
@@ -227,6 +236,8 @@ class Trainer:
         if full:
             extra["optimizer"] = self.optimizer.state_dict()
             extra["rng"] = rng_state()
+            if self.ema is not None:
+                extra["ema"] = self.ema.state_dict()
         return extra
 
     def save_last(self) -> None:
@@ -361,6 +372,8 @@ class Trainer:
         if self.args.clip_grad:
             torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.args.clip_grad)
         self.optimizer.step()
+        if self.ema is not None:
+            self.ema.update(self.model)
         return float(loss.detach()), self.loss.weight(fractional_epoch), lr
 
     def _end_epoch(
@@ -399,6 +412,8 @@ class Trainer:
         if args.keep_epochs:
             name = f"epoch_{self.epoch:03d}.pt"
             save_checkpoint(self.out / "epochs" / name, self.model, **self._extra(full=False))
+        if self.ema is not None:
+            self._save_ema()
         self._fit_to_budget()
         self.save_last()
         self._plot()
@@ -407,6 +422,21 @@ class Trainer:
             f"{100 * val_auc:.2f}%, mean L_e {val_error:.4f}, {row['frames_per_s']} frames/s, "
             f"data wait {100 * row['data_fraction']:.1f}% of the loop"
         )
+
+    def _save_ema(self) -> None:
+        """``OUT/ema.pt`` (and, with ``--keep-epochs``, ``OUT/epochs/epoch_NNN_ema.pt``): the
+        moving average of the weights at this epoch's end, for evaluation and export."""
+        assert self.ema is not None
+        extra = {
+            **self._extra(full=False),
+            "ema_decay": self.ema.decay,
+            "ema_updates": self.ema.updates,
+        }
+        with self.ema.swapped_into(self.model):
+            save_checkpoint(self.out / "ema.pt", self.model, **extra)
+            if self.args.keep_epochs:
+                name = f"epoch_{self.epoch:03d}_ema.pt"
+                save_checkpoint(self.out / "epochs" / name, self.model, **extra)
 
     def validate(self) -> tuple[dict[str, float], float]:
         """AUC per ``--val`` spec and the mean ``L_e`` (:func:`horizon.training.validation.validate`)."""
