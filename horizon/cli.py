@@ -14,6 +14,7 @@ VERBS: dict[str, tuple[str, str]] = {
     "data": ("horizon.data.cli", "build datasets: kitti, yud, synth, rotate, preview"),
     "models": ("horizon.models.cli", "list model presets with parameters and GFLOPs"),
     "train": ("horizon.training", "train a preset on one or more datasets"),
+    "validate": ("horizon.training.scoring", "score checkpoints as training validates epochs"),
     "evaluate": ("horizon.evaluation", "evaluate a checkpoint or ONNX model against baselines"),
     "export": ("model_export.cli", "export a checkpoint to ONNX (and a Triton repository)"),
     "serve": ("service.cli", "run the streaming horizon service"),

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import itertools
+import json
 import math
 from pathlib import Path
 
@@ -365,3 +366,24 @@ def test_sigterm_to_the_whole_process_group_stops_resumably(tiny: Path, tmp_path
     assert "stopping after this step" in stderr and "resume with --resume" in stderr
     _, extra = load_checkpoint(out / "last.pt")
     assert extra["epoch"] == 0 and extra["step_in_epoch"] >= 5
+
+
+def test_validate_scores_a_checkpoint_as_the_run_scored_its_epoch(
+    tiny: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from horizon.cli import main as horizon
+
+    out = tmp_path / "run"
+    assert training.main(_argv(tiny, out, "--keep-epochs")) == 0
+    with (out / "epochs.csv").open() as fh:
+        logged = [float(row["val_auc"]) for row in csv.DictReader(fh)]
+    scores = tmp_path / "scores.json"
+    kept = [str(out / "epochs" / f"epoch_00{n}.pt") for n in (1, 2)]
+    assert horizon(["validate", *kept, "--val", str(tiny / "val"), "--json", str(scores)]) == 0
+    rows = json.loads(scores.read_text())
+    assert [row["checkpoint"] for row in rows] == kept
+    # the same function; only float rounding differs (the run used channels-last convolutions)
+    assert [row["score"] for row in rows] == pytest.approx(logged, abs=1e-6)
+    assert f"{100 * logged[1]:6.2f} %" in capsys.readouterr().out
+    assert horizon(["validate", str(tmp_path / "nothing.pt"), "--val", str(tiny / "val")]) == 2
+    assert "no such checkpoint" in capsys.readouterr().err
