@@ -37,6 +37,10 @@ MIX5="data_cache/synth_train:0.15 $K/2011_09_26_drive_0009:0.05 $O/odometry_06_i
 VAL5="data_cache/kitti/paper/2011_09_26_drive_0013 data_cache/kitti0013_remount_paper \
  $OP/odometry_04_image_2 data_cache/odometry04_remount_paper data_cache/synth_val"
 S5="--lr 0.0001 --warmup-steps 50 --epochs 8 --clips-per-epoch 240 --checkpoint-minutes 5"
+# Stage 5b (session 5): the same split and score; 4x the clips per step (B = 8, so a step mixes
+# both mounts' clips instead of at most two sources) and a moving average of the weights.
+S5B="--lr 0.0001 --warmup-steps 13 --epochs 8 --clips-per-epoch 240 --checkpoint-minutes 5 \
+ --batch-sequences 8 --ema 0.98"
 stem="backbone._conv_stem backbone._bn0"
 blocks() { for i in $(seq 0 "$1"); do printf ' backbone._blocks.%d.' "$i"; done; }
 COMMON="--batch-sequences 2 --clip-length 8 --clips-per-epoch 160 \
@@ -59,6 +63,7 @@ case $run in
   *_s1) stage="--data $MIX --val $VAL --init-from $init";;
   *_s4) stage="--data $MIX4 --val $VAL4 --init-from $init $S4";;
   *_s5) stage="--data $MIX5 --val $VAL5 --init-from $init $S5";;
+  *_s5b) stage="--data $MIX5 --val $VAL5 --init-from $init $S5B";;
   *) echo "unknown run $run" >&2; exit 2;;
 esac
 # shellcheck disable=SC2086
