@@ -49,6 +49,7 @@ from horizon.geometry import (
     max_horizon_error,
     up_from_horizon,
 )
+from horizon.memory import keep_freed_memory
 from horizon.metrics import (
     average_total_variation,
     horizon_auc,
@@ -534,6 +535,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str]) -> int:
     args = build_parser().parse_args(argv)
+    keep_freed_memory()  # torch checkpoints run ~2x faster without the page faults
     if args.threads:
         import torch
 

@@ -24,9 +24,11 @@ def score_checkpoints(
     import numpy as np
     import torch
 
+    from horizon.memory import keep_freed_memory
     from horizon.models import load_checkpoint
     from horizon.training.validation import validate
 
+    keep_freed_memory()
     if threads:
         torch.set_num_threads(threads)
     rows = []

@@ -2,11 +2,13 @@
 
 Reads ``runs/campaign/<run>/epochs.csv`` (written by ``horizon train``), copies each into
 ``docs/results/training/campaign_<run>_epochs.csv`` and draws the stage's figure
-(``campaign_learning_curve.png`` for stage 3, ``campaign_s4_learning_curve.png`` for stage 4): one
-panel per validation set plus the selection score (their mean), a line per run, frames seen
-(optimiser steps x frames per step) on the x axis and the CPU-hours of each point in the legend.
+(``campaign_learning_curve.png`` for stage 3, ``campaign_s4_learning_curve.png`` for stage 4,
+``campaign_s5_learning_curve.png`` for stage 5): one panel per validation set plus the selection
+score (their mean), a line per run (dashed: its ``--ema`` files, scored by ``horizon validate``
+into ``runs/campaign/<run>/scores_*.json``), frames seen (optimiser steps x frames per step) on the
+x axis and the CPU-hours of each point in the legend.
 
-    .venv/bin/python docs/results/training/plot_campaign.py [--stage s3|s4] [RUN ...]
+    .venv/bin/python docs/results/training/plot_campaign.py [--stage s3|s4|s5] [RUN ...]
 """
 
 from __future__ import annotations
@@ -58,24 +60,64 @@ SETS = {
         ),
         ("data_cache/synth_val", "synthetic validation", "synth_val"),
     ],
+    "s5": [
+        (
+            "data_cache/kitti/paper/2011_09_26_drive_0013",
+            "drive 0013 as recorded",
+            "2011_09_26_drive_0013",
+        ),
+        (
+            "data_cache/kitti0013_remount_paper",
+            "drive 0013 re-mounted",
+            "kitti0013_remount_paper",
+        ),
+        (
+            "data_cache/odometry/paper/odometry_04_image_2",
+            "odometry 04 as recorded",
+            "odometry_04_image_2",
+        ),
+        (
+            "data_cache/odometry04_remount_paper",
+            "odometry 04 re-mounted",
+            "odometry04_remount_paper",
+        ),
+        ("data_cache/synth_val", "synthetic validation", "synth_val"),
+    ],
 }
-FIGURES = {"s3": "campaign_learning_curve.png", "s4": "campaign_s4_learning_curve.png"}
+FIGURES = {
+    "s3": "campaign_learning_curve.png",
+    "s4": "campaign_s4_learning_curve.png",
+    "s5": "campaign_s5_learning_curve.png",
+}
 
 
-# a stage's runs, by their folder names under runs/campaign/ (stage 4's end in _s4)
+# a stage's runs, by their folder names under runs/campaign/ (stage 4's end in _s4, stage 5's in
+# _s5 or _s5b)
 def stage_of(run: str) -> str:
-    return "s4" if run.endswith("_s4") else "s3"
+    for suffix, stage in (("_s4", "s4"), ("_s5", "s5"), ("_s5b", "s5")):
+        if run.endswith(suffix):
+            return stage
+    return "s3"
+
+
+def frames_per_step(run: str) -> int:
+    """B x S of a run: stage 5b steps on 8 clips, every other run on 2."""
+    return 4 * FRAMES_PER_STEP if run.endswith("_s5b") else FRAMES_PER_STEP
 
 
 # Runs that start from the stage-1 weights get a point at 0 frames: the stage-1 model on the same
 # validation sets, measured by `horizon evaluate` (runs/<folder>/<set>/metrics.json; its "model"
 # row is the stage-1 default, "single" the stage-1 twin).
-STAGE1_EVALS = {"s3": "eval_stage1", "s4": "eval_s4"}
+STAGE1_EVALS = {"s3": "eval_stage1", "s4": "eval_s4", "s5": "eval_s5"}
 STAGE1_ROWS = {
     "default_s1": "model",
     "twin_s1": "single",
     "default_s4": "model",
     "twin_s4": "single",
+    "default_s5": "model",
+    "twin_s5": "single",
+    "default_s5b": "model",
+    "twin_s5b": "single",
 }
 
 
@@ -96,19 +138,43 @@ def stage1_start(run: str, stage: str) -> dict[str, float] | None:
 
 def read_run(path: Path, stage: str) -> list[dict[str, float]]:
     short = {key: panel for key, panel, _ in SETS[stage]}
+    per_step = frames_per_step(path.parent.name)
     rows = []
     with path.open() as fh:
         for row in csv.DictReader(fh):
             by_set = json.loads(row.get("val_auc_by_set") or "{}")
             rows.append(
                 {
-                    "frames": float(int(row["global_step"]) * FRAMES_PER_STEP),
+                    "frames": float(int(row["global_step"]) * per_step),
                     "hours": float(row["elapsed_s"]) / 3600.0,
                     "score": float(row["val_auc"]),
                     **{short.get(k, k): float(v) for k, v in by_set.items()},
                 }
             )
     return rows
+
+
+def read_ema(run: Path, stage: str) -> list[dict[str, float]]:
+    """The ``--ema`` files' scores (``horizon validate`` JSON in ``scores_*.json``) at the frames
+    of their epochs, for the dashed lines."""
+    short = {key: panel for key, panel, _ in SETS[stage]}
+    steps = {}
+    with (run / "epochs.csv").open() as fh:
+        for row in csv.DictReader(fh):
+            steps[int(row["epoch"])] = int(row["global_step"])
+    points = {}
+    for path in sorted(run.glob("scores_*.json")):
+        for item in json.loads(path.read_text()):
+            name = Path(item["checkpoint"]).name
+            if not (name.startswith("epoch_") and name.endswith("_ema.pt")):
+                continue
+            epoch = int(name.split("_")[1])
+            points[epoch] = {
+                "frames": float(steps[epoch] * frames_per_step(run.name)),
+                "score": float(item["score"]),
+                **{short.get(k, k): float(v) for k, v in item["auc_by_set"].items()},
+            }
+    return [points[e] for e in sorted(points)]
 
 
 def main(argv: list[str]) -> int:
@@ -124,6 +190,7 @@ def main(argv: list[str]) -> int:
         p.name for p in RUNS.iterdir() if (p / "epochs.csv").is_file() and stage_of(p.name) == stage
     )
     runs = {}
+    emas = {name: read_ema(RUNS / name, stage) for name in names}
     for name in names:
         source = RUNS / name / "epochs.csv"
         shutil.copyfile(source, HERE / f"campaign_{name}_epochs.csv")
@@ -139,7 +206,19 @@ def main(argv: list[str]) -> int:
             if not points:
                 continue
             hours = float(rows[-1]["hours"])
-            ax.plot(*zip(*points, strict=True), marker="o", ms=3, label=f"{name} ({hours:.1f} h)")
+            line = ax.plot(
+                *zip(*points, strict=True), marker="o", ms=3, label=f"{name} ({hours:.1f} h)"
+            )
+            ema = [(r["frames"], 100 * float(r[panel])) for r in emas[name] if panel in r]
+            if ema:
+                ax.plot(
+                    *zip(*ema, strict=True),
+                    ls="--",
+                    marker="x",
+                    ms=4,
+                    color=line[0].get_color(),
+                    label=f"{name}, weight EMA",
+                )
         count = len(SETS[stage])
         ax.set_title(f"selection score (mean of the {count})" if panel == "score" else panel)
         ax.set_xlabel("training frames seen")
