@@ -75,14 +75,15 @@ class StepGraph(nn.Module):
     normalises its input itself, so the graph takes the same pixels the network was trained on.
     """
 
-    def __init__(self, model: nn.Module) -> None:
+    def __init__(self, model: nn.Module, dtype: torch.dtype = torch.float32) -> None:
         super().__init__()
         self.model = model
+        self.dtype = dtype  # float64 only for the parity check's reference run, never exported
 
     def forward(
         self, image: torch.Tensor, state: tuple[torch.Tensor, ...] = ()
     ) -> tuple[torch.Tensor, ...]:
-        frame = image.permute(0, 3, 1, 2).to(torch.float32)
+        frame = image.permute(0, 3, 1, 2).to(self.dtype)
         offset, slope, new_state = self.model.step(frame, tuple(state))  # type: ignore[operator]
         return (offset, slope, *new_state)
 

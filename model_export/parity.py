@@ -1,7 +1,11 @@
 """Parity: the exported step, run frame by frame with its state fed back, against the torch model.
 
 Both sides see the same uint8 frames. The torch side runs :class:`~model_export.onnx_export.StepGraph`
-(the very module that was exported); the ONNX side runs onnxruntime on the file. Outputs and every
+(the very module that was exported) **in float64**, the reference; the ONNX side runs onnxruntime on
+the float32 file. A float32 torch run is not a sound reference for a recurrent model: measured on
+the session-5 default over 64 steps, torch float32 was 1.1e-4 (scaled) from the float64 run in the
+second layer's state, the ONNX file 3.0e-5, so comparing ONNX with torch float32 (1.3e-4) failed
+on torch's own rounding, not on the export. Outputs and every
 state tensor are compared at every step, so a drift that only shows after many steps is caught.
 By default two streams run side by side (the sequence and its reverse), which also checks the
 dynamic batch.
@@ -17,6 +21,7 @@ differences are reported beside the scaled ones.
 
 from __future__ import annotations
 
+import copy
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -103,7 +108,7 @@ class ParityReport:
             "max_abs": self.max_abs,
             "max_scaled": self.max_scaled,
             "max_value": self.scales,
-            "rule": "|torch - onnx| <= tolerance * max(1, |torch|) elementwise",
+            "rule": "|torch - onnx| <= tolerance * max(1, |torch|) elementwise, torch run in float64",
             "worst": self.worst,
             "worst_abs": self.worst_abs,
             "tolerance": self.tolerance,
@@ -127,14 +132,20 @@ def _names(metadata: ModelMetadata) -> list[str]:
 
 
 def torch_trace(
-    model: nn.Module, metadata: ModelMetadata, batches: npt.NDArray[np.uint8]
+    model: nn.Module,
+    metadata: ModelMetadata,
+    batches: npt.NDArray[np.uint8],
+    dtype: torch.dtype = torch.float32,
 ) -> StepTrace:
-    """Run the torch step over ``batches`` (T, N, H, W, 3), feeding its state back."""
-    graph = StepGraph(model).eval()
+    """Run the torch step over ``batches`` (T, N, H, W, 3), feeding its state back, in ``dtype``
+    (float64 runs a copy of the model; ``model`` itself is left as it is)."""
+    if dtype != torch.float32:
+        model = copy.deepcopy(model).to(dtype)
+    graph = StepGraph(model, dtype).eval()
     model.eval()
     names = _names(metadata)
     collected: dict[str, list[F32]] = {n: [] for n in names}
-    state = tuple(torch.from_numpy(s) for s in zero_state(metadata, batches.shape[1]))
+    state = tuple(torch.from_numpy(s).to(dtype) for s in zero_state(metadata, batches.shape[1]))
     with torch.no_grad():
         for frame in batches:
             out = graph(torch.from_numpy(np.ascontiguousarray(frame)), state)
@@ -197,7 +208,8 @@ def check_parity(
     tolerance: float = FP32_TOLERANCE,
     threads: int | None = None,
 ) -> ParityReport:
-    """Torch model vs the ONNX file over ``frames`` (T, H, W, 3) uint8, step by step.
+    """Torch model (run in float64) vs the ONNX file over ``frames`` (T, H, W, 3) uint8, step by
+    step.
 
     Args:
         model: the torch network that was exported.
@@ -215,6 +227,6 @@ def check_parity(
     session = ort.InferenceSession(
         os.fspath(onnx_path), options, providers=["CPUExecutionProvider"]
     )
-    reference = torch_trace(model, metadata, batches)
+    reference = torch_trace(model, metadata, batches, torch.float64)
     exported = onnx_trace(session, metadata, batches)
     return compare(reference, exported, tolerance)
