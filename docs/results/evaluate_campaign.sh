@@ -1,33 +1,36 @@
 #!/bin/bash
-# Evaluates stage 4 of the campaign (the checkpoints the selection rule of docs/results/campaign.md
-# picked) beside the stage-1 default and twin and the stage-3 default (trained on sequence 06, so
-# listed, not eligible), against the baselines on the validation and report-only sets, then writes
-# docs/results/README.md (summary.py). ~20 min on 2 cores.
-#   MODEL=... SINGLE=... STAGE1=... STAGE1_TWIN=... THREADS=2 docs/results/evaluate_campaign.sh
+# Evaluates stage 5 of the campaign (the checkpoints the selection rule of docs/results/campaign.md
+# picked) beside the stage-1 default and twin and the stage-4 default (served before; trained on
+# drive 0013 and sequence 06, so listed, not eligible), against the baselines on the validation and
+# report-only sets, then writes docs/results/README.md (summary.py). ~20 min on 2 cores.
+#   MODEL=... SINGLE=... NAME=... SINGLE_NAME=... THREADS=2 docs/results/evaluate_campaign.sh
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 MODEL=${MODEL:-models/default.onnx}
 SINGLE=${SINGLE:-models/single.onnx}
+NAME=${NAME:-tchl_effnet s5}
+SINGLE_NAME=${SINGLE_NAME:-single_effnet s5}
 STAGE1=${STAGE1:-models/campaign/stage1_default.onnx}
 STAGE1_TWIN=${STAGE1_TWIN:-models/campaign/stage1_single.onnx}
-K=data_cache/kitti/original
-# the training mean of stage 4's training data (the 2011_09_26 mount, York Urban, synthetic)
-MEAN="data_cache/synth_train $K/2011_09_26_drive_0009 $K/2011_09_26_drive_0013 data_cache/yud/train"
-EVAL=(.venv/bin/horizon evaluate --model "$MODEL" --single "$SINGLE" --name "tchl_effnet s4"
-      --single-name "single_effnet s4" --compare "stage-1 default=$STAGE1"
-      "stage-1 twin=$STAGE1_TWIN" "stage-3 default=models/campaign/tchl_effnet_s3.onnx"
+STAGE4=${STAGE4:-models/campaign/stage4_default.onnx}
+K=data_cache/kitti/original O=data_cache/odometry/original OP=data_cache/odometry/paper
+# the training mean of stage 5's training data (drive 0009, sequence 06, York Urban, synthetic)
+MEAN="data_cache/synth_train $K/2011_09_26_drive_0009 $O/odometry_06_image_0 data_cache/yud/train"
+EVAL=(.venv/bin/horizon evaluate --model "$MODEL" --single "$SINGLE" --name "$NAME"
+      --single-name "$SINGLE_NAME" --compare "stage-1 default=$STAGE1"
+      "stage-1 twin=$STAGE1_TWIN" "stage-4 default=$STAGE4"
       --train-mean-from $MEAN
       --vp --prediction-cache runs/prediction_cache --max-plots 3 --threads "${THREADS:-2}")
 R=${R:-docs/results}  # another folder: a dry run that fills the prediction cache
 # validation (the selection rule's sets)
-"${EVAL[@]}" --data data_cache/odometry/paper/odometry_04_image_2 --out $R/odometry04 \
+"${EVAL[@]}" --data data_cache/kitti/paper/2011_09_26_drive_0013 --out $R/kitti0013 \
+    --title "KITTI drive 0013 as recorded (paper format, 625x190; validation)"
+"${EVAL[@]}" --data data_cache/kitti0013_remount_paper --out $R/kitti0013_remount \
+    --title "KITTI drive 0013 re-mounted, 2 x 144 frames (validation)"
+"${EVAL[@]}" --data $OP/odometry_04_image_2 --out $R/odometry04 \
     --title "KITTI odometry 04 as recorded (another mount; validation)"
 "${EVAL[@]}" --data data_cache/odometry04_remount_paper --out $R/odometry04_remount \
     --title "KITTI odometry 04 re-mounted, 6 x 51 frames (validation)"
-"${EVAL[@]}" --data data_cache/odometry/paper/odometry_06_image_0 --out $R/odometry06 \
-    --title "KITTI odometry 06 as recorded (grey camera, another mount; validation)"
-"${EVAL[@]}" --data data_cache/odometry06_remount_paper --out $R/odometry06_remount \
-    --title "KITTI odometry 06 re-mounted, 6 x 51 frames (validation)"
 "${EVAL[@]}" --data data_cache/synth_val --out $R/synth_val --title "Synthetic validation (4 x 48)"
 # report only
 "${EVAL[@]}" --data data_cache/kitti/paper/2011_09_26_drive_0005 --out $R/kitti0005 \

@@ -10,10 +10,10 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 SETS = [
+    ("kitti0013", "KITTI 0013 as recorded (validation)"),
+    ("kitti0013_remount", "KITTI 0013 re-mounted (validation)"),
     ("odometry04", "KITTI odometry 04 as recorded, another mount (validation)"),
     ("odometry04_remount", "KITTI odometry 04 re-mounted (validation)"),
-    ("odometry06", "KITTI odometry 06 as recorded, another mount (validation)"),
-    ("odometry06_remount", "KITTI odometry 06 re-mounted (validation)"),
     ("synth_val", "synthetic validation sequences (validation)"),
     ("kitti0005", "KITTI 0005 as recorded (paper format)"),
     ("kitti0005_remount", "KITTI 0005 re-mounted (paper format)"),
@@ -30,27 +30,28 @@ ORDER = [
     "single_smoothed",
     STAGE1,
     "compare:stage-1 twin",
-    "compare:stage-3 default",
+    "compare:stage-4 default",
     "training_mean",
     "mount_prior",
     "vp",
 ]
 COMPACT = [
-    ("model", "tchl_effnet s4"),
+    ("model", "default (served)"),
     ("model_smoothed", "+ smoothing"),
-    ("single", "single_effnet s4"),
+    ("single", "twin (served)"),
     (STAGE1, "stage-1 default"),
     ("compare:stage-1 twin", "stage-1 twin"),
+    ("compare:stage-4 default", "stage-4 default"),
     ("training_mean", "training mean"),
     ("mount_prior", "mount prior"),
     ("vp", "vanishing points"),
 ]
-# Issue 15's must-show sets: real video, the other mount (validation) and drive 0005 (test).
+# Issue 15's must-show sets: real video, validation (0013, 04) and drive 0005 (test).
 REAL_VIDEO = [
+    "kitti0013",
+    "kitti0013_remount",
     "odometry04",
     "odometry04_remount",
-    "odometry06",
-    "odometry06_remount",
     "kitti0005",
     "kitti0005_remount",
     "kitti0005_16x9",
