@@ -535,7 +535,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str]) -> int:
     args = build_parser().parse_args(argv)
-    keep_freed_memory()  # torch checkpoints run ~2x faster without the page faults
+    keep_freed_memory()  # torch checkpoints: no page-fault storm per chunk (horizon.memory)
     if args.threads:
         import torch
 

@@ -333,6 +333,8 @@ def test_ema_can_be_added_when_resuming_a_run_without_one(tiny: Path, tmp_path: 
     other = _argv(tiny, out, "--resume", "--ema", "0.5")  # the average's decay is a setting
     with pytest.raises(training.TrainingError, match="ema"):
         training.main(other)
+    with pytest.raises(training.TrainingError, match="decay must lie"):
+        training.main(_argv(tiny, tmp_path / "bad", "--ema", "1.5"))
 
 
 def test_sigterm_to_the_whole_process_group_stops_resumably(tiny: Path, tmp_path: Path) -> None:

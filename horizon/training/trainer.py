@@ -150,6 +150,8 @@ class Trainer:
             )
         self.train_mean = TrainingMean.from_folders([parse_spec(s).path for s in args.data])
         self.ema: WeightAverage | None = None
+        if args.ema and not 0.0 < args.ema < 1.0:
+            raise TrainingError(f"--ema {args.ema:g}: the decay must lie in (0, 1), e.g. 0.995")
         if args.ema:
             self.ema = WeightAverage(self.model, args.ema, extra.get("ema"))
             if extra and "ema" not in extra:
