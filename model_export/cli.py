@@ -165,6 +165,21 @@ def _describe(comparison: Any) -> str:
     )
 
 
+def failure_reason(comparisons: dict[str, Any]) -> str:
+    """Why no int8 candidate qualified, naming the one that came closest in AUC (not the fastest,
+    which ``--keep-int8`` keeps); ``comparisons`` maps each candidate to its
+    :class:`~model_export.quantize.PrecisionComparison`."""
+    measured = {s: c for s, c in comparisons.items() if c.auc_change is not None}
+    if not measured:
+        return "no labelled frames to measure AUC on"
+    scope = min(measured, key=lambda s: abs(float(measured[s].auc_change)))
+    closest = measured[scope]
+    return (
+        f"closest of {len(comparisons)}: {scope}, AUC {closest.auc_change:+.2f} points, mean L_e "
+        f"vs fp32 {closest.mean_le:.4f}; limits {INT8_MAX_AUC_CHANGE} and {INT8_MAX_MEAN_LE}"
+    )
+
+
 def _int8(args: argparse.Namespace, model: Any, report: dict[str, Any]) -> bool:
     """Quantise (each scope for ``auto``), compare with fp32, time, keep the best that qualifies."""
     from model_export.quantize import compare_precision, quantize_int8
@@ -241,7 +256,6 @@ def _int8(args: argparse.Namespace, model: Any, report: dict[str, Any]) -> bool:
     metrics["int8_vs_fp32"] = {"comparison": best["comparison"].to_dict(), "speed": best["speed"]}
     set_metadata(proto, dataclasses.replace(meta, metrics=metrics))
     onnx.save_model(proto, str(int8_path))
-    change = best["comparison"].auc_change
     if qualifies:
         print(
             f"int8 qualifies (AUC within {INT8_MAX_AUC_CHANGE} points, mean L_e vs fp32 <= "
@@ -249,11 +263,11 @@ def _int8(args: argparse.Namespace, model: Any, report: dict[str, Any]) -> bool:
             f"({int8_path.stat().st_size / 1e6:.1f} MB), {chosen}"
         )
         return True
-    reason = (
-        "no labelled frames to measure AUC on" if change is None else f"AUC {change:+.2f} points"
-    )
+    reason = failure_reason({s: c["comparison"] for s, c in candidates.items()})
     if args.keep_int8:
-        print(f"int8 does NOT qualify ({reason}); kept {int8_path} because of --keep-int8")
+        print(
+            f"int8 does NOT qualify ({reason}); kept {int8_path} ({chosen}) because of --keep-int8"
+        )
     else:
         int8_path.unlink()
         print(f"int8 does NOT qualify ({reason}); removed {int8_path} (--keep-int8 keeps it)")

@@ -120,3 +120,20 @@ def test_errors_are_reported_not_raised(tmp_path: Path, capsys: pytest.CaptureFi
 def test_training_summary_keeps_the_train_mean() -> None:
     summary = cli.training_summary({"train_mean": {"offset": 0.1}, "rng": [1, 2]}, {"name": "x"})
     assert summary == {"config": {"name": "x"}, "train_mean": {"offset": 0.1}}
+
+
+def test_a_failed_int8_names_the_closest_candidate_not_the_fastest() -> None:
+    from model_export.quantize import PrecisionComparison
+
+    def compared(auc_int8: float | None, mean_le: float) -> PrecisionComparison:
+        fp32 = None if auc_int8 is None else 71.43
+        return PrecisionComparison(789, mean_le, 0.05, fp32, auc_int8, ("val",))
+
+    reason = cli.failure_reason(
+        {"all+minmax": compared(69.21, 0.0178), "backbone+percentile": compared(70.83, 0.0086)}
+    )
+    assert reason.startswith("closest of 2: backbone+percentile, AUC -0.60 points, mean L_e vs")
+    assert "0.0086" in reason and "limits 0.5 and 0.005" in reason
+    assert cli.failure_reason({"backbone+minmax": compared(None, 0.001)}) == (
+        "no labelled frames to measure AUC on"
+    )
