@@ -389,3 +389,24 @@ def test_validate_scores_a_checkpoint_as_the_run_scored_its_epoch(
     assert f"{100 * logged[1]:6.2f} %" in capsys.readouterr().out
     assert horizon(["validate", str(tmp_path / "nothing.pt"), "--val", str(tiny / "val")]) == 2
     assert "no such checkpoint" in capsys.readouterr().err
+
+
+def test_a_resume_drops_the_log_rows_logged_after_the_checkpoint(
+    tiny: Path, tmp_path: Path
+) -> None:
+    """A killed run logged steps past its last ``last.pt``; the resumed run redoes them, and
+    ``steps.csv`` holds every global step once."""
+    out = tmp_path / "run"
+    assert training.main(_argv(tiny, out, "--max-steps", "4")) == 0
+    with (out / "steps.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    with (out / "steps.csv").open("a", newline="") as fh:  # what the killed run had logged
+        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        for step in (5, 6):
+            writer.writerow({**rows[-1], "global_step": step, "loss": "123"})
+    assert training.main(_argv(tiny, out, "--resume")) == 0
+    with (out / "steps.csv").open() as fh:
+        steps = list(csv.DictReader(fh))
+    assert [int(r["global_step"]) for r in steps] == [1, 2, 3, 4, 5, 6]
+    assert all(r["loss"] != "123" for r in steps)
+    assert "2 log rows past the checkpoint dropped" in (out / "train.log").read_text()

@@ -47,6 +47,35 @@ class RunLog:
         for name in ("steps.csv", "epochs.csv"):
             (self.out / name).unlink(missing_ok=True)
 
+    def resume_at(self, global_step: int) -> int:
+        """Drop CSV rows past ``global_step``, the step of the checkpoint a run resumes from: a
+        killed run logged steps after its last checkpoint, and the resumed run redoes them.
+        Returns how many rows were dropped."""
+        dropped = 0
+        for name in ("steps.csv", "epochs.csv"):
+            path = self.out / name
+            if not path.is_file():
+                continue
+            with path.open(newline="") as fh:
+                reader = csv.DictReader(fh)
+                fields = list(reader.fieldnames or [])
+                rows = list(reader)
+            kept = [
+                r
+                for r in rows
+                if not finite(r.get("global_step")) or float(r["global_step"]) <= global_step
+            ]
+            if len(kept) == len(rows):
+                continue
+            dropped += len(rows) - len(kept)
+            tmp = path.with_suffix(".csv.tmp")
+            with tmp.open("w", newline="") as fh:
+                writer = csv.DictWriter(fh, fieldnames=fields)
+                writer.writeheader()
+                writer.writerows(kept)
+            tmp.replace(path)
+        return dropped
+
     def append(self, name: str, fields: Sequence[str], row: dict[str, Any]) -> None:
         """One CSV row (the header first when the file is new)."""
         path = self.out / name

@@ -169,9 +169,11 @@ class Trainer:
             self.elapsed_before = float(extra.get("elapsed_s", 0.0))
             self._plan_epochs(int(extra.get("planned_epochs", args.epochs)))
             set_rng_state(extra["rng"])
+            redone = self.runlog.resume_at(self.global_step)
             self.log(
                 f"resumed from {resume}: epoch {self.epoch}, step {self.step_in_epoch}/"
                 f"{self.steps_per_epoch}, global step {self.global_step}"
+                + (f" ({redone} log rows past the checkpoint dropped)" if redone else "")
             )
         else:
             self.elapsed_before = 0.0
