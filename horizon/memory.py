@@ -6,8 +6,11 @@ so every forward pass over a chunk of frames faults fresh zero pages back in. Me
 two runs each: 2.1-2.2 million minor page faults, 4.2-4.3 s of system time against 3.1-3.3 s of
 user time, 14.6-19.4 s wall; after :func:`keep_freed_memory`, 0.19-0.21 million faults, 0.3 s
 system, 6.7-7.5 s wall, peak RSS 1.03-1.11 GB instead of 0.97-0.99. The cost is that the process
-keeps its peak footprint until it exits: right for ``horizon train``, ``validate`` and
-``evaluate``, which reach their peak every step anyway. (onnxruntime has its own arena, so the
+keeps its peak footprint until it exits: right for ``horizon validate`` and ``evaluate`` (inference
+that reaches its peak every chunk), **wrong for ``horizon train``** with data workers: a worker
+forked from a parent that kept ~9 GB of freed heap allocates into those inherited free chunks,
+copying the shared pages, and two B = 8 runs side by side (10.2 GB each instead of 6.7-6.9, a
+worker at 9.7 GB) were OOM-killed on 24 GB (session 5). (onnxruntime has its own arena, so the
 service does not need this.)
 """
 

@@ -23,7 +23,6 @@ from torch.utils.data import DataLoader
 
 from horizon.baselines import TrainingMean
 from horizon.losses import AdaptiveLoss
-from horizon.memory import keep_freed_memory
 from horizon.models import create_model, load_checkpoint, save_checkpoint
 from horizon.training.budget import epochs_that_fit, stop_reason
 from horizon.training.checkpointing import (
@@ -58,7 +57,6 @@ class Trainer:
         self.out = Path(args.out)
         self.out.mkdir(parents=True, exist_ok=True)
         self.runlog = RunLog(self.out)
-        keep_freed_memory()  # no page-fault storm in steps and validation (horizon.memory)
         self.device = torch.device(args.device or ("cuda" if torch.cuda.is_available() else "cpu"))
         if args.workers:
             import cv2
