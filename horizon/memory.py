@@ -9,8 +9,8 @@ system, 6.7-7.5 s wall, peak RSS 1.03-1.11 GB instead of 0.97-0.99. The cost is 
 keeps its peak footprint until it exits: right for ``horizon validate`` and ``evaluate`` (inference
 that reaches its peak every chunk), **wrong for ``horizon train``** with data workers: a worker
 forked from a parent that kept ~9 GB of freed heap allocates into those inherited free chunks,
-copying the shared pages, and two B = 8 runs side by side (10.2 GB each instead of 6.7-6.9, a
-worker at 9.7 GB) were OOM-killed on 24 GB (session 5). (onnxruntime has its own arena, so the
+copying the shared pages, and two B = 8 runs side by side (9.1 and 10.2 GB instead of 6.7-6.9,
+a worker at 9.7 GB) were OOM-killed on 24 GB (session 5). (onnxruntime has its own arena, so the
 service does not need this.)
 """
 

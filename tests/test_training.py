@@ -387,8 +387,18 @@ def test_validate_scores_a_checkpoint_as_the_run_scored_its_epoch(
     # the same function; only float rounding differs (the run used channels-last convolutions)
     assert [row["score"] for row in rows] == pytest.approx(logged, abs=1e-6)
     assert f"{100 * logged[1]:6.2f} %" in capsys.readouterr().out
+    # without --val: the sets the run validated on, recorded in the checkpoint
+    own = tmp_path / "own.json"
+    assert horizon(["validate", *kept, "--json", str(own)]) == 0
+    assert [r["score"] for r in json.loads(own.read_text())] == [r["score"] for r in rows]
     assert horizon(["validate", str(tmp_path / "nothing.pt"), "--val", str(tiny / "val")]) == 2
     assert "no such checkpoint" in capsys.readouterr().err
+    unvalidated = tmp_path / "unvalidated"
+    argv = _argv(tiny, unvalidated, "--max-steps", "1")
+    argv[argv.index("--val") : argv.index("--val") + 2] = []
+    assert training.main(argv) == 0
+    assert horizon(["validate", str(unvalidated / "last.pt")]) == 2
+    assert "records no validation sets; give --val" in capsys.readouterr().err
 
 
 def test_a_resume_drops_the_log_rows_logged_after_the_checkpoint(

@@ -5,7 +5,9 @@ validated itself: weight averages, ``--ema`` files, other runs' checkpoints. Thi
 the number a run writes to ``epochs.csv`` (up to float rounding): the AUC per ``--val`` spec
 (:func:`horizon.training.validation.validate`) and their mean, the score.
 
-    horizon validate runs/x/epochs/*.pt --val data_cache/synth_val ... --json scores.json
+    horizon validate runs/x/epochs/*.pt [--val data_cache/synth_val ...] --json scores.json
+
+Without ``--val``, each checkpoint is scored on the validation sets its own run used.
 """
 
 from __future__ import annotations
@@ -18,9 +20,14 @@ from typing import Any
 
 
 def score_checkpoints(
-    paths: list[Path], specs: list[str], threads: int = 0
+    paths: list[Path], specs: list[str] | None = None, threads: int = 0
 ) -> list[dict[str, Any]]:
-    """``[{"checkpoint", "score", "auc_by_set", "mean_error"}]`` for each path, in order."""
+    """``[{"checkpoint", "score", "auc_by_set", "mean_error"}]`` for each path, in order, on
+    ``specs`` or (``None``) on the ``--val`` sets of the run that saved each checkpoint.
+
+    Raises:
+        ValueError: ``specs`` is ``None`` and a checkpoint records no validation sets.
+    """
     import numpy as np
     import torch
 
@@ -33,8 +40,11 @@ def score_checkpoints(
         torch.set_num_threads(threads)
     rows = []
     for path in paths:
-        model, _ = load_checkpoint(path, map_location="cpu")
-        by_set, mean_error = validate(model, specs, torch.device("cpu"))
+        model, extra = load_checkpoint(path, map_location="cpu")
+        sets = specs if specs is not None else extra.get("args", {}).get("val")
+        if not sets:
+            raise ValueError(f"{path} records no validation sets; give --val")
+        by_set, mean_error = validate(model, sets, torch.device("cpu"))
         rows.append(
             {
                 "checkpoint": str(path),
@@ -53,7 +63,12 @@ def main(argv: list[str]) -> int:
         "--val specs of each one's AUC.",
     )
     parser.add_argument("checkpoints", nargs="+", type=Path, help="checkpoints (.pt)")
-    parser.add_argument("--val", nargs="+", required=True, metavar="SPEC", help="validation sets")
+    parser.add_argument(
+        "--val",
+        nargs="+",
+        metavar="SPEC",
+        help="validation sets (default: those of the run that saved each checkpoint)",
+    )
     parser.add_argument("--threads", type=int, default=0, help="torch threads (0: default)")
     parser.add_argument("--json", type=Path, help="also write the scores here")
     args = parser.parse_args(argv)
@@ -61,7 +76,11 @@ def main(argv: list[str]) -> int:
     if missing:
         print(f"horizon validate: no such checkpoint: {', '.join(missing)}", file=sys.stderr)
         return 2
-    rows = score_checkpoints(args.checkpoints, args.val, args.threads)
+    try:
+        rows = score_checkpoints(args.checkpoints, args.val, args.threads)
+    except ValueError as exc:
+        print(f"horizon validate: {exc}", file=sys.stderr)
+        return 2
     for row in rows:
         sets = ", ".join(f"{Path(k).name} {100 * v:.2f}" for k, v in row["auc_by_set"].items())
         print(f"{100 * row['score']:6.2f} %  {row['checkpoint']}  ({sets})")

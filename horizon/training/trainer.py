@@ -417,7 +417,7 @@ class Trainer:
             name = f"epoch_{self.epoch:03d}.pt"
             save_checkpoint(self.out / "epochs" / name, self.model, **self._extra(full=False))
         if self.ema is not None:
-            self._save_ema()
+            self._save_ema(self.ema)
         self._fit_to_budget()
         self.save_last()
         self._plot()
@@ -427,16 +427,15 @@ class Trainer:
             f"data wait {100 * row['data_fraction']:.1f}% of the loop"
         )
 
-    def _save_ema(self) -> None:
+    def _save_ema(self, ema: WeightAverage) -> None:
         """``OUT/ema.pt`` (and, with ``--keep-epochs``, ``OUT/epochs/epoch_NNN_ema.pt``): the
         moving average of the weights at this epoch's end, for evaluation and export."""
-        assert self.ema is not None
         extra = {
             **self._extra(full=False),
-            "ema_decay": self.ema.decay,
-            "ema_updates": self.ema.updates,
+            "ema_decay": ema.decay,
+            "ema_updates": ema.updates,
         }
-        with self.ema.swapped_into(self.model):
+        with ema.swapped_into(self.model):
             save_checkpoint(self.out / "ema.pt", self.model, **extra)
             if self.args.keep_epochs:
                 name = f"epoch_{self.epoch:03d}_ema.pt"

@@ -20,7 +20,13 @@ from pathlib import Path
 import cv2
 
 from horizon.data.crop import crop_label
-from horizon.data.labels import DatasetError, find_sequences, read_labels, write_labels
+from horizon.data.labels import (
+    DatasetError,
+    FrameLabel,
+    find_sequences,
+    read_labels,
+    write_labels,
+)
 
 
 def valid_crop(valid: tuple[float, float, float, float]) -> tuple[int, int, int, int]:
@@ -29,13 +35,17 @@ def valid_crop(valid: tuple[float, float, float, float]) -> tuple[int, int, int,
     return x0, y0, math.floor(valid[2]) - x0, math.floor(valid[3]) - y0
 
 
-def write_crop(folder: Path, image_name: str, label_out, box, target: Path, name: str):  # type: ignore[no-untyped-def]
-    image = cv2.imread(str(folder / image_name), cv2.IMREAD_UNCHANGED)
+def write_crop(
+    folder: Path, label: FrameLabel, box: tuple[int, int, int, int], target: Path, name: str
+) -> FrameLabel:
+    """Write ``label``'s frame from ``folder`` cropped to ``box`` as ``target/name``."""
+    image = cv2.imread(str(folder / label.image), cv2.IMREAD_UNCHANGED)
     if image is None:
-        raise DatasetError(f"{folder / image_name}: missing or undecodable image")
+        raise DatasetError(f"{folder / label.image}: missing or undecodable image")
     x0, y0, w, h = box
-    cv2.imwrite(str(target / name), image[y0 : y0 + h, x0 : x0 + w])
-    return crop_label(label_out, box, name)
+    if not cv2.imwrite(str(target / name), image[y0 : y0 + h, x0 : x0 + w]):
+        raise DatasetError(f"{target / name}: cannot write image")
+    return crop_label(label, box, name)
 
 
 def main() -> None:
@@ -54,12 +64,10 @@ def main() -> None:
                 raise DatasetError(f"{folder}: {label.image} has no valid box")
             box = valid_crop(label.valid)
             target = args.out / "cropped" / folder.name
-            cropped.append(write_crop(folder, label.image, label, box, target, label.image))
+            cropped.append(write_crop(folder, label, box, target, label.image))
             original = source[label.extra["source_image"]]
             target = args.out / "control" / folder.name
-            control.append(
-                write_crop(args.recorded, original.image, original, box, target, label.image)
-            )
+            control.append(write_crop(args.recorded, original, box, target, label.image))
         write_labels(args.out / "cropped" / folder.name, cropped)
         write_labels(args.out / "control" / folder.name, control)
         print(f"{folder.name}: {len(cropped)} frames")

@@ -5,7 +5,7 @@ Reads ``runs/campaign/<run>/epochs.csv`` (written by ``horizon train``), copies 
 (``campaign_learning_curve.png`` for stage 3, ``campaign_s4_learning_curve.png`` for stage 4,
 ``campaign_s5_learning_curve.png`` for stage 5): one panel per validation set plus the selection
 score (their mean), a line per run (dashed: its ``--ema`` files, scored by ``horizon validate``
-into ``runs/campaign/<run>/scores_*.json``), frames seen (optimiser steps x frames per step) on the
+into ``runs/campaign/<run>/scores_*.json``, copied beside the CSVs), frames seen (optimiser steps x frames per step) on the
 x axis and the CPU-hours of each point in the legend.
 
     .venv/bin/python docs/results/training/plot_campaign.py [--stage s3|s4|s5] [RUN ...]
@@ -22,67 +22,19 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 RUNS = HERE.parents[2] / "runs" / "campaign"
 FRAMES_PER_STEP = 16  # B = 2 clips x S = 8 frames (docs/results/train_campaign.sh)
-# Each stage's validation sets: (the epochs.csv key, the panel's title, the evaluation folder).
+# Validation sets: (the epochs.csv key, the panel's title); the stage-1 evaluations live in
+# runs/<eval folder>/<the key's last part>/.
+O04 = ("data_cache/odometry/paper/odometry_04_image_2", "odometry 04 as recorded")
+O06 = ("data_cache/odometry/paper/odometry_06_image_0", "odometry 06 as recorded")
+O04R = ("data_cache/odometry04_remount_paper", "odometry 04 re-mounted")
+O06R = ("data_cache/odometry06_remount_paper", "odometry 06 re-mounted")
+K13 = ("data_cache/kitti/paper/2011_09_26_drive_0013", "drive 0013 as recorded")
+K13R = ("data_cache/kitti0013_remount_paper", "drive 0013 re-mounted")
+SYNTH_VAL = ("data_cache/synth_val", "synthetic validation")
 SETS = {
-    "s3": [
-        (
-            "data_cache/odometry/paper/odometry_04_image_2",
-            "odometry 04 as recorded",
-            "odometry_04_image_2",
-        ),
-        (
-            "data_cache/odometry04_remount_paper",
-            "odometry 04 re-mounted",
-            "odometry04_remount_paper",
-        ),
-        ("data_cache/synth_val", "synthetic validation", "synth_val"),
-    ],
-    "s4": [
-        (
-            "data_cache/odometry/paper/odometry_04_image_2",
-            "odometry 04 as recorded",
-            "odometry_04_image_2",
-        ),
-        (
-            "data_cache/odometry/paper/odometry_06_image_0",
-            "odometry 06 as recorded",
-            "odometry_06_image_0",
-        ),
-        (
-            "data_cache/odometry04_remount_paper",
-            "odometry 04 re-mounted",
-            "odometry04_remount_paper",
-        ),
-        (
-            "data_cache/odometry06_remount_paper",
-            "odometry 06 re-mounted",
-            "odometry06_remount_paper",
-        ),
-        ("data_cache/synth_val", "synthetic validation", "synth_val"),
-    ],
-    "s5": [
-        (
-            "data_cache/kitti/paper/2011_09_26_drive_0013",
-            "drive 0013 as recorded",
-            "2011_09_26_drive_0013",
-        ),
-        (
-            "data_cache/kitti0013_remount_paper",
-            "drive 0013 re-mounted",
-            "kitti0013_remount_paper",
-        ),
-        (
-            "data_cache/odometry/paper/odometry_04_image_2",
-            "odometry 04 as recorded",
-            "odometry_04_image_2",
-        ),
-        (
-            "data_cache/odometry04_remount_paper",
-            "odometry 04 re-mounted",
-            "odometry04_remount_paper",
-        ),
-        ("data_cache/synth_val", "synthetic validation", "synth_val"),
-    ],
+    "s3": [O04, O04R, SYNTH_VAL],
+    "s4": [O04, O06, O04R, O06R, SYNTH_VAL],
+    "s5": [K13, K13R, O04, O04R, SYNTH_VAL],
 }
 FIGURES = {
     "s3": "campaign_learning_curve.png",
@@ -127,17 +79,17 @@ def stage1_start(run: str, stage: str) -> dict[str, float] | None:
     if row is None:
         return None
     point: dict[str, float] = {"frames": 0.0, "hours": 0.0}
-    for _, panel, folder in SETS[stage]:
-        path = HERE.parents[2] / "runs" / STAGE1_EVALS[stage] / folder / "metrics.json"
+    for key, panel in SETS[stage]:
+        path = HERE.parents[2] / "runs" / STAGE1_EVALS[stage] / Path(key).name / "metrics.json"
         if not path.is_file():
             return None
         point[panel] = float(json.loads(path.read_text())["methods"][row]["auc_horizon"])
-    point["score"] = sum(point[p] for _, p, _ in SETS[stage]) / len(SETS[stage])
+    point["score"] = sum(point[p] for _, p in SETS[stage]) / len(SETS[stage])
     return point
 
 
 def read_run(path: Path, stage: str) -> list[dict[str, float]]:
-    short = {key: panel for key, panel, _ in SETS[stage]}
+    short = dict(SETS[stage])
     per_step = frames_per_step(path.parent.name)
     rows = []
     with path.open() as fh:
@@ -145,6 +97,7 @@ def read_run(path: Path, stage: str) -> list[dict[str, float]]:
             by_set = json.loads(row.get("val_auc_by_set") or "{}")
             rows.append(
                 {
+                    "epoch": float(row["epoch"]),
                     "frames": float(int(row["global_step"]) * per_step),
                     "hours": float(row["elapsed_s"]) / 3600.0,
                     "score": float(row["val_auc"]),
@@ -154,26 +107,28 @@ def read_run(path: Path, stage: str) -> list[dict[str, float]]:
     return rows
 
 
-def read_ema(run: Path, stage: str) -> list[dict[str, float]]:
-    """The ``--ema`` files' scores (``horizon validate`` JSON in ``scores_*.json``) at the frames
-    of their epochs, for the dashed lines."""
-    short = {key: panel for key, panel, _ in SETS[stage]}
-    steps = {}
-    with (run / "epochs.csv").open() as fh:
-        for row in csv.DictReader(fh):
-            steps[int(row["epoch"])] = int(row["global_step"])
+def read_ema(name: str, stage: str, rows: list[dict[str, float]]) -> list[dict[str, float]]:
+    """The ``--ema`` files' scores at the frames of their epochs (``rows``, from
+    :func:`read_run`), for the dashed lines: ``horizon validate`` JSON from
+    ``runs/campaign/<run>/scores_*.json``, copied to ``campaign_<run>_scores.json`` here."""
+    short = dict(SETS[stage])
+    frames = {int(r["epoch"]): r["frames"] for r in rows if "epoch" in r}
+    scored = [
+        i for p in sorted((RUNS / name).glob("scores_*.json")) for i in json.loads(p.read_text())
+    ]
+    if scored:
+        (HERE / f"campaign_{name}_scores.json").write_text(json.dumps(scored, indent=1) + "\n")
     points = {}
-    for path in sorted(run.glob("scores_*.json")):
-        for item in json.loads(path.read_text()):
-            name = Path(item["checkpoint"]).name
-            if not (name.startswith("epoch_") and name.endswith("_ema.pt")):
-                continue
-            epoch = int(name.split("_")[1])
-            points[epoch] = {
-                "frames": float(steps[epoch] * frames_per_step(run.name)),
-                "score": float(item["score"]),
-                **{short.get(k, k): float(v) for k, v in item["auc_by_set"].items()},
-            }
+    for item in scored:
+        checkpoint = Path(item["checkpoint"]).name
+        if not (checkpoint.startswith("epoch_") and checkpoint.endswith("_ema.pt")):
+            continue
+        epoch = int(checkpoint.split("_")[1])
+        points[epoch] = {
+            "frames": frames[epoch],
+            "score": float(item["score"]),
+            **{short.get(k, k): float(v) for k, v in item["auc_by_set"].items()},
+        }
     return [points[e] for e in sorted(points)]
 
 
@@ -190,15 +145,17 @@ def main(argv: list[str]) -> int:
         p.name for p in RUNS.iterdir() if (p / "epochs.csv").is_file() and stage_of(p.name) == stage
     )
     runs = {}
-    emas = {name: read_ema(RUNS / name, stage) for name in names}
+    emas = {}
     for name in names:
         source = RUNS / name / "epochs.csv"
         shutil.copyfile(source, HERE / f"campaign_{name}_epochs.csv")
         start = stage1_start(name, stage)
-        runs[name] = ([start] if start else []) + read_run(source, stage)
+        rows = read_run(source, stage)
+        emas[name] = read_ema(name, stage, rows)
+        runs[name] = ([start] if start else []) + rows
         if start:
             (HERE / f"campaign_{name}_start.json").write_text(json.dumps(start, indent=2) + "\n")
-    panels = ["score", *(panel for _, panel, _ in SETS[stage])]
+    panels = ["score", *(panel for _, panel in SETS[stage])]
     fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.6), sharey=True)
     for ax, panel in zip(axes, panels, strict=True):
         for name, rows in runs.items():
