@@ -41,6 +41,10 @@ S5="--lr 0.0001 --warmup-steps 50 --epochs 8 --clips-per-epoch 240 --checkpoint-
 # both mounts' clips instead of at most two sources) and a moving average of the weights.
 S5B="--lr 0.0001 --warmup-steps 13 --epochs 8 --clips-per-epoch 240 --checkpoint-minutes 5 \
  --batch-sequences 8 --ema 0.98"
+# Stage 6 (session 6): as 5b at a quarter of the peak lr over a 6-epoch cosine; candidates are
+# averaged weights only, scored by the worst real validation set (docs/results/campaign.md).
+S6="--lr 0.000025 --warmup-steps 13 --epochs 6 --clips-per-epoch 240 --checkpoint-minutes 5 \
+ --batch-sequences 8 --ema 0.98"
 stem="backbone._conv_stem backbone._bn0"
 blocks() { for i in $(seq 0 "$1"); do printf ' backbone._blocks.%d.' "$i"; done; }
 COMMON="--batch-sequences 2 --clip-length 8 --clips-per-epoch 160 \
@@ -64,6 +68,7 @@ case $run in
   *_s4) stage="--data $MIX4 --val $VAL4 --init-from $init $S4";;
   *_s5) stage="--data $MIX5 --val $VAL5 --init-from $init $S5";;
   *_s5b) stage="--data $MIX5 --val $VAL5 --init-from $init $S5B";;
+  *_s6) stage="--data $MIX5 --val $VAL5 --init-from $init $S6";;
   *) echo "unknown run $run" >&2; exit 2;;
 esac
 # shellcheck disable=SC2086
