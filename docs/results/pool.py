@@ -1,0 +1,121 @@
+"""Rank the selection pool by the stage-6 rule of docs/results/campaign.md, and beside it stage 5's.
+
+Stage 6: candidates are averaged weights only (``--ema`` files, soups); a candidate's score is the
+lowest AUC over the four real validation sets, ties (within 0.1 point) broken by the mean of all
+five sets; the winner ships if it beats the stage-1 file's score by the same rule. Stage 5's score
+(the mean of the five) is printed beside it for comparison.
+
+Reads the scores that ``docs/results/score_candidates.sh`` wrote (``horizon validate --json``),
+as copied by ``plot_campaign.py`` to ``docs/results/training/campaign_<run>_scores.json``, plus
+any given on the command line (the stage-1 files' scores, for instance)::
+
+    .venv/bin/python docs/results/pool.py [--model default|twin] [--markdown] [EXTRA.json ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+TRAINING = HERE / "training"
+REAL = (
+    "data_cache/kitti/paper/2011_09_26_drive_0013",
+    "data_cache/kitti0013_remount_paper",
+    "data_cache/odometry/paper/odometry_04_image_2",
+    "data_cache/odometry04_remount_paper",
+)
+SYNTHETIC = "data_cache/synth_val"
+SHORT = {
+    REAL[0]: "0013",
+    REAL[1]: "0013 re-m.",
+    REAL[2]: "04",
+    REAL[3]: "04 re-m.",
+    SYNTHETIC: "synth",
+}
+TIE = 0.001  # 0.1 point of AUC
+
+
+@dataclass(frozen=True)
+class Candidate:
+    checkpoint: str
+    auc_by_set: dict[str, float]
+
+    @property
+    def worst(self) -> float:
+        return min(self.auc_by_set[name] for name in REAL)
+
+    @property
+    def mean(self) -> float:
+        return sum(self.auc_by_set[name] for name in (*REAL, SYNTHETIC)) / (len(REAL) + 1)
+
+    @property
+    def averaged(self) -> bool:
+        """An EMA file or a soup: the stage-6 rule's only candidates."""
+        name = Path(self.checkpoint).name
+        return name.endswith("_ema.pt") or name.startswith("soup_")
+
+
+def load(paths: list[Path]) -> list[Candidate]:
+    """Every scored checkpoint in ``paths``, the latest score of each (re-scores replace)."""
+    found: dict[str, Candidate] = {}
+    for path in paths:
+        for row in json.loads(path.read_text()):
+            sets = row["auc_by_set"]
+            if all(name in sets for name in (*REAL, SYNTHETIC)):
+                found[row["checkpoint"]] = Candidate(row["checkpoint"], sets)
+    return list(found.values())
+
+
+def rank(candidates: list[Candidate]) -> list[Candidate]:
+    """Best first by the stage-6 rule: the worst real set, then (within 0.1 point) the mean."""
+    ordered = sorted(candidates, key=lambda c: (-c.worst, -c.mean))
+    # The tie-break: among candidates within TIE of the best worst-set score, the higher mean wins.
+    if ordered:
+        top = [c for c in ordered if ordered[0].worst - c.worst <= TIE]
+        rest = [c for c in ordered if c not in top]
+        ordered = sorted(top, key=lambda c: -c.mean) + rest
+    return ordered
+
+
+def table(candidates: list[Candidate]) -> str:
+    head = [
+        "checkpoint",
+        *(SHORT[n] for n in (*REAL, SYNTHETIC)),
+        "worst real (stage 6)",
+        "mean (stage 5)",
+    ]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for c in candidates:
+        cells = [f"{100 * c.auc_by_set[n]:.1f}" for n in (*REAL, SYNTHETIC)]
+        lines.append(
+            f"| `{c.checkpoint}` | "
+            + " | ".join(cells)
+            + f" | **{100 * c.worst:.1f}** | {100 * c.mean:.1f} |"
+        )
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("extra", nargs="*", type=Path, help="more `horizon validate --json` files")
+    parser.add_argument("--model", choices=["default", "twin"], default="default")
+    parser.add_argument("--baseline", help="the stage-1 checkpoint's name in the scores")
+    args = parser.parse_args()
+    files = sorted(TRAINING.glob(f"campaign_{args.model}_s[56]*_scores.json")) + args.extra
+    everything = load(files)
+    baseline = [c for c in everything if args.baseline and c.checkpoint == args.baseline]
+    pool = rank([c for c in everything if c.averaged])
+    print(table(pool))
+    if pool:
+        best = pool[0]
+        print(f"\nstage-6 pick: {best.checkpoint} (worst real set {100 * best.worst:.2f} %)")
+        if baseline:
+            verdict = "ships" if best.worst > baseline[0].worst else "does not beat stage 1"
+            print(f"stage 1: {100 * baseline[0].worst:.2f} % -> the pick {verdict}")
+
+
+if __name__ == "__main__":
+    main()
