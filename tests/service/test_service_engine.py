@@ -283,3 +283,44 @@ def test_a_call_alone_runs_on_all_cores_and_concurrent_ones_on_the_parallel_sess
     assert all(isinstance(r, StepResult) for r in results)  # the two calls overlapped
     assert "parallel" in used and len(used) == 2  # the second call never runs on "solo"
     assert InferenceScheduler(solo, workers=1, parallel_engine=parallel).parallel_engine is None  # type: ignore[arg-type]
+
+
+def test_after_calls_overlap_calls_keep_to_the_parallel_session_for_the_hold() -> None:
+    used: list[str] = []
+    solo, parallel = _FakeEngine("solo", used), _FakeEngine("parallel", used)
+    now = [100.0]
+    scheduler = InferenceScheduler(
+        solo,  # type: ignore[arg-type]
+        workers=2,
+        parallel_engine=parallel,  # type: ignore[arg-type]
+        busy_hold_s=0.5,
+        clock=lambda: now[0],
+    )
+
+    async def one_call() -> None:
+        await scheduler.step(np.zeros((2, 2, 3), np.uint8), ())
+
+    async def overlapping() -> None:
+        image = np.zeros((2, 2, 3), np.uint8)
+        await asyncio.gather(scheduler.step(image, ()), scheduler.step(image, ()))
+
+    async def scenario() -> None:
+        await one_call()  # nothing overlapped yet: all cores
+        assert used == ["solo"]
+        solo.barrier = parallel.barrier = threading.Barrier(2, timeout=2.0)
+        await overlapping()  # the two calls are inside at once
+        solo.barrier = parallel.barrier = None
+        assert used[1:] and "parallel" in used[1:]
+        used.clear()
+        now[0] += 0.4  # within the hold: a call alone stays on the parallel session
+        await one_call()
+        now[0] += 0.2  # the hold has passed
+        await one_call()
+        assert used == ["parallel", "solo"]
+
+    try:
+        asyncio.run(scenario())
+    finally:
+        scheduler.stop()
+    with pytest.raises(ValueError, match="busy_hold_s"):
+        InferenceScheduler(solo, busy_hold_s=-1.0)  # type: ignore[arg-type]
