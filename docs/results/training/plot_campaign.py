@@ -3,7 +3,7 @@
 Reads ``runs/campaign/<run>/epochs.csv`` (written by ``horizon train``), copies each into
 ``docs/results/training/campaign_<run>_epochs.csv`` and draws the stage's figure
 (``campaign_learning_curve.png`` for stage 3, ``campaign_s4_learning_curve.png`` for stage 4,
-``campaign_s5_learning_curve.png`` for stage 5): one panel per validation set plus the selection
+``campaign_s5_learning_curve.png`` for stages 5 and 6, which share their sets): one panel per validation set plus the selection
 score (their mean), a line per run (dashed: its ``--ema`` files, scored by ``horizon validate``
 into ``runs/campaign/<run>/scores_*.json``, copied beside the CSVs), frames seen (optimiser steps x frames per step) on the
 x axis and the CPU-hours of each point in the legend.
@@ -44,17 +44,17 @@ FIGURES = {
 
 
 # a stage's runs, by their folder names under runs/campaign/ (stage 4's end in _s4, stage 5's in
-# _s5 or _s5b)
+# _s5 or _s5b, stage 6's in _s6: drawn with stage 5, the same validation sets)
 def stage_of(run: str) -> str:
-    for suffix, stage in (("_s4", "s4"), ("_s5", "s5"), ("_s5b", "s5")):
+    for suffix, stage in (("_s4", "s4"), ("_s5", "s5"), ("_s5b", "s5"), ("_s6", "s5")):
         if run.endswith(suffix):
             return stage
     return "s3"
 
 
 def frames_per_step(run: str) -> int:
-    """B x S of a run: stage 5b steps on 8 clips, every other run on 2."""
-    return 4 * FRAMES_PER_STEP if run.endswith("_s5b") else FRAMES_PER_STEP
+    """B x S of a run: stages 5b and 6 step on 8 clips, every other run on 2."""
+    return 4 * FRAMES_PER_STEP if run.endswith(("_s5b", "_s6")) else FRAMES_PER_STEP
 
 
 # Runs that start from the stage-1 weights get a point at 0 frames: the stage-1 model on the same
@@ -70,6 +70,7 @@ STAGE1_ROWS = {
     "twin_s5": "single",
     "default_s5b": "model",
     "twin_s5b": "single",
+    "default_s6": "model",
 }
 
 
