@@ -11,10 +11,7 @@ onnxruntime sessions at once: different streams' frames run side by side
 (:attr:`service.settings.Settings.inference_workers`). Given a ``parallel_engine`` (the same model
 on fewer intra-op threads), a call that finds no other call running and nothing queued runs on
 ``engine`` (all cores: the lowest latency for one stream); the others run on ``parallel_engine``,
-so under load each core runs its own frame instead of sharing every frame's convolutions. Once
-calls have overlapped, every call stays on ``parallel_engine`` for ``busy_hold_ms``: under steady
-load a call that happens to start alone would otherwise take all cores and oversubscribe them as
-soon as the next frame arrives (its threads and the other worker's on the same cores). A
+so under load each core runs its own frame instead of sharing every frame's convolutions. A
 stream's own steps stay in order because it waits for one step's answer before it queues the next.
 """
 
@@ -63,8 +60,6 @@ class InferenceScheduler:
         workers: threads calling the engine at once.
         parallel_engine: the same model for calls made while another is running (see above);
             ``None``: every call uses ``engine``.
-        busy_hold_s: after calls overlapped, how long every call keeps to ``parallel_engine``.
-        clock: monotonic seconds (tests pass their own).
     """
 
     def __init__(
@@ -76,16 +71,9 @@ class InferenceScheduler:
         observer: BatchObserver | None = None,
         workers: int = 1,
         parallel_engine: Engine | None = None,
-        busy_hold_s: float = 0.0,
-        clock: Callable[[], float] = time.monotonic,
     ) -> None:
         if workers < 1:
             raise ValueError(f"workers must be at least 1, got {workers}")
-        if busy_hold_s < 0:
-            raise ValueError(f"busy_hold_s must be >= 0, got {busy_hold_s}")
-        self.busy_hold_s = busy_hold_s
-        self._clock = clock
-        self._busy_until = -float("inf")  # calls overlapped until this time (guarded by _lock)
         self.engine = engine
         self.workers = workers
         self.parallel_engine = parallel_engine if workers > 1 else None
@@ -157,16 +145,11 @@ class InferenceScheduler:
         return batch, False
 
     def _claim(self) -> Engine:
-        """The engine for the call about to start: ``engine`` when it is the only one and no
-        calls overlapped within ``busy_hold_s``."""
-        now = self._clock()
+        """The engine for the call about to start: ``engine`` when it is the only one."""
         with self._lock:
             alone = self._running == 0 and self._queue.empty()
-            if not alone:
-                self._busy_until = now + self.busy_hold_s
-            use_solo = alone and now >= self._busy_until
             self._running += 1
-        if use_solo or self.parallel_engine is None:
+        if alone or self.parallel_engine is None:
             return self.engine
         return self.parallel_engine
 

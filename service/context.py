@@ -69,7 +69,6 @@ class ServiceContext:
             observer=metrics.observe_batch,
             workers=settings.inference_workers,
             parallel_engine=parallel,
-            busy_hold_s=settings.busy_hold_ms / 1000.0,
         )
         registry = StreamRegistry(settings.max_streams, settings.resume_ttl_s)
         pool = ThreadPoolExecutor(settings.decode_threads, thread_name_prefix="horizon-decode")

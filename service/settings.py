@@ -38,13 +38,6 @@ class Settings(BaseSettings):
         "session with cores / workers threads (2: bench/load.py measured more answered frames and "
         "fewer drops at 8 and 16 streams than 1, and no slower at 1 and 4; docs/load.md)",
     )
-    busy_hold_ms: float = Field(
-        default=0.0,
-        ge=0.0,
-        description="with several inference workers: once calls overlapped, every call runs on "
-        "the shared-cores session for this long, even one that starts alone (0: a call alone "
-        "always takes all cores)",
-    )
     intra_op_spinning: bool = Field(
         default=False,
         description="onnxruntime's intra-op threads spin-wait between calls (its own default); "
