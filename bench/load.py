@@ -17,7 +17,11 @@ per answered frame (``/proc/PID/stat`` of the server it started, or ``--pid``), 
 over time, the client's own CPU, and the load average. In the same run, before and after the
 cases, it times the engine alone (:class:`service.engine.Engine`, the server's thread settings, in
 this process while the server is idle) at batch 1, 2, 4 and 8 and keeps the best frames/s, so every
-throughput is also a ratio to the engine measured beside it on the same loaded machine.
+throughput is also a ratio to the engine measured beside it on the same loaded machine. Two such
+figures: *best* (batch / the fastest call: the engine's burst rate, the issue's yardstick) and
+*sustained* (frames / wall time over all the back-to-back calls of the window: the rate the engine
+alone keeps up). The best can exceed what the cores sustain: its CPU per frame (a mean) times its
+frames/s can be more than the cores.
 """
 
 from __future__ import annotations
@@ -131,6 +135,7 @@ def engine_best(
             "ms_per_frame_median": median * 1e3 / batch,
             "fps_best": batch / best,
             "fps_median": batch / median,
+            "fps_sustained": batch * len(times) / sum(times),
             "cpu_ms_per_frame": cpu * 1e3 / (batch * len(times)),
         }
     # A stream at 10 Hz calls the model every 100 ms, not back to back: time that too.
@@ -143,12 +148,15 @@ def engine_best(
         paced.append(time.perf_counter() - start)
         states = [results[0].state]
     best_batch = max(per_batch, key=lambda b: per_batch[b]["fps_best"])
+    sustained_batch = max(per_batch, key=lambda b: per_batch[b]["fps_sustained"])
     return {
         "paced_batch1_ms_median": statistics.median(paced) * 1e3 if paced else None,
         "paced_batch1_ms_best": min(paced) * 1e3 if paced else None,
         "per_batch": per_batch,
         "best_batch": int(best_batch),
         "best_fps": per_batch[best_batch]["fps_best"],
+        "sustained_batch": int(sustained_batch),
+        "sustained_fps": per_batch[sustained_batch]["fps_sustained"],
         "batch1_ms": per_batch["1"]["ms_per_frame_best"],
         "cpu_ms_per_frame_best_batch": per_batch[best_batch]["cpu_ms_per_frame"],
         "load_average": os.getloadavg(),
@@ -380,10 +388,10 @@ def table(results: dict[str, Any]) -> str:
         return "-" if value is None else f"{value:.{digits}f}"
 
     rows = [
-        "| variant | streams x Hz | answered frames/s | x engine beside | dropped | errors | "
-        "latency p50 / p95 / p99 ms | server CPU ms/frame | engine CPU ms/frame | mean batch | "
-        "load avg |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| variant | streams x Hz | answered frames/s | x engine beside | x engine sustained | "
+        "dropped | errors | latency p50 / p95 / p99 ms | server CPU ms/frame | "
+        "engine CPU ms/frame | mean batch | load avg |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for case in results["cases"]:
         lat = case["latency_ms"]
@@ -394,6 +402,8 @@ def table(results: dict[str, Any]) -> str:
             f"| {case['variant'] or '-'} | {case['streams']} x {case['rate_hz']:g} | "
             f"{case['answered_fps']:.1f} | {number(case.get('x_engine_beside'), 2)} "
             f"(of {number(beside.get('best_fps'), 0)}) | "
+            f"{number(case.get('x_engine_sustained'), 2)} "
+            f"(of {number(beside.get('sustained_fps'), 0)}) | "
             f"{case['dropped']} of {case['sent']} ({100 * case['dropped_fraction']:.1f} %) | "
             f"{case['errors']} | {lat_text} | {number(cpu * 1e3 if cpu else None)} | "
             f"{number(beside.get('cpu_ms_per_frame_best_batch'))} | "
@@ -505,6 +515,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             **best,
             "batch1_ms": min(r["batch1_ms"] for r in runs),
             "paced_batch1_ms_median": min(r["paced_batch1_ms_median"] for r in runs),
+            "sustained_fps": max(r["sustained_fps"] for r in runs),
             "spinning": [r["best_fps"] for r in runs],
         }
 
@@ -521,6 +532,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                 case["engine_beside"] = beside
                 if beside:
                     case["x_engine_beside"] = case["answered_fps"] / beside["best_fps"]
+                    case["x_engine_sustained"] = case["answered_fps"] / beside["sustained_fps"]
                 results["cases"].append(case)
                 lat = case["latency_ms"]
                 print(
@@ -536,7 +548,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                     f"load {case['load_average_before'][0]:.1f}, mean batch "
                     f"{case['mean_batch'] or 0:.2f}"
                     + (
-                        f", engine beside {beside['best_fps']:.0f} frames/s "
+                        f", engine beside {beside['best_fps']:.0f} frames/s best, "
+                        f"{beside['sustained_fps']:.0f} sustained "
                         f"(b1 {beside['batch1_ms']:.1f} ms, paced at 10 Hz "
                         f"{beside['paced_batch1_ms_median']:.1f} ms median, "
                         f"{beside['cpu_ms_per_frame_best_batch']:.1f} CPU ms/frame)"

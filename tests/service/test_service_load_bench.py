@@ -39,6 +39,9 @@ def test_the_load_benchmark_runs_on_synthetic_frames(
     assert len(frames) == 3 and source.startswith("synthetic")
     engine = bench.engine_best(toy_models["temporal"], 1, (1, 2), 0.05, paced_calls=2)
     assert engine["best_fps"] > 0 and engine["paced_batch1_ms_median"] > 0
+    for batch in engine["per_batch"].values():  # the fastest call is never slower than the mean
+        assert batch["fps_best"] >= batch["fps_sustained"] > 0
+    assert engine["sustained_fps"] == max(b["fps_sustained"] for b in engine["per_batch"].values())
     with ServiceProcess(toy_models["temporal"]) as service:
         assert service.process is not None
         case = asyncio.run(
