@@ -3,10 +3,11 @@
 Reads ``runs/campaign/<run>/epochs.csv`` (written by ``horizon train``), copies each into
 ``docs/results/training/campaign_<run>_epochs.csv`` and draws the stage's figure
 (``campaign_learning_curve.png`` for stage 3, ``campaign_s4_learning_curve.png`` for stage 4,
-``campaign_s5_learning_curve.png`` for stages 5 and 6, which share their sets): one panel per validation set plus the selection
-score (their mean), a line per run (dashed: its ``--ema`` files, scored by ``horizon validate``
-into ``runs/campaign/<run>/scores_*.json``, copied beside the CSVs), frames seen (optimiser steps x frames per step) on the
-x axis and the CPU-hours of each point in the legend.
+``campaign_s5_learning_curve.png`` for stages 5 and 6, which share their sets): one panel per
+validation set plus the selection score (their mean), a line per run (dashed: its ``--ema``
+files, scored by ``horizon validate`` into ``runs/campaign/<run>/scores_*.json``, copied beside
+the CSVs), frames seen (optimiser steps x frames per step) on the x axis and the CPU-hours of
+each point in the legend.
 
     .venv/bin/python docs/results/training/plot_campaign.py [--stage s3|s4|s5] [RUN ...]
 """
