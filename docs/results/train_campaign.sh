@@ -45,6 +45,9 @@ S5B="--lr 0.0001 --warmup-steps 13 --epochs 8 --clips-per-epoch 240 --checkpoint
 # averaged weights only, scored by the worst real validation set (docs/results/campaign.md).
 S6="--lr 0.000025 --warmup-steps 13 --epochs 6 --clips-per-epoch 240 --checkpoint-minutes 5 \
  --batch-sequences 8 --ema 0.98"
+# Stage 7 (started session 6, to be resumed): stage 6's settings over a 12-epoch cosine.
+S7="--lr 0.000025 --warmup-steps 13 --epochs 12 --clips-per-epoch 240 --checkpoint-minutes 5 \
+ --batch-sequences 8 --ema 0.98"
 stem="backbone._conv_stem backbone._bn0"
 blocks() { for i in $(seq 0 "$1"); do printf ' backbone._blocks.%d.' "$i"; done; }
 COMMON="--batch-sequences 2 --clip-length 8 --clips-per-epoch 160 \
@@ -69,6 +72,7 @@ case $run in
   *_s5) stage="--data $MIX5 --val $VAL5 --init-from $init $S5";;
   *_s5b) stage="--data $MIX5 --val $VAL5 --init-from $init $S5B";;
   *_s6) stage="--data $MIX5 --val $VAL5 --init-from $init $S6";;
+  *_s7) stage="--data $MIX5 --val $VAL5 --init-from $init $S7";;
   *) echo "unknown run $run" >&2; exit 2;;
 esac
 # shellcheck disable=SC2086
