@@ -7,7 +7,8 @@ five sets; the winner ships if it beats the stage-1 file's score by the same rul
 
 Reads the scores that ``docs/results/score_candidates.sh`` wrote (``horizon validate --json``),
 as copied by ``plot_campaign.py`` to ``docs/results/training/campaign_<run>_scores.json``, plus
-any given on the command line (the stage-1 files' scores, for instance)::
+any given on the command line, and judges the winner against the stage-1 file's scores
+(``training/campaign_stage1_scores.json``)::
 
     .venv/bin/python docs/results/pool.py [--model default|twin] [--markdown] [EXTRA.json ...]
 """
@@ -36,6 +37,7 @@ SHORT = {
     SYNTHETIC: "synth",
 }
 TIE = 0.001  # 0.1 point of AUC
+STAGE1 = {"default": "runs/stage1/default.pt", "twin": "runs/stage1/single.pt"}
 
 
 @dataclass(frozen=True)
@@ -102,11 +104,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("extra", nargs="*", type=Path, help="more `horizon validate --json` files")
     parser.add_argument("--model", choices=["default", "twin"], default="default")
-    parser.add_argument("--baseline", help="the stage-1 checkpoint's name in the scores")
     args = parser.parse_args()
-    files = sorted(TRAINING.glob(f"campaign_{args.model}_s[56]*_scores.json")) + args.extra
+    files = sorted(TRAINING.glob(f"campaign_{args.model}_s[5-9]*_scores.json")) + args.extra
     everything = load(files)
-    baseline = [c for c in everything if args.baseline and c.checkpoint == args.baseline]
+    # the stage-1 file's scores on the same sets (`horizon validate`, session 6)
+    stage1 = load([TRAINING / "campaign_stage1_scores.json"])
+    baseline = [c for c in stage1 if c.checkpoint == STAGE1[args.model]]
     pool = rank([c for c in everything if c.averaged])
     print(table(pool))
     if pool:

@@ -1,0 +1,59 @@
+"""``docs/results/pool.py``: the campaign's stage-6 selection rule, on hand-made scores."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+from types import ModuleType
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _pool() -> ModuleType:
+    path = REPO / "docs" / "results" / "pool.py"
+    spec = importlib.util.spec_from_file_location("results_pool", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules.setdefault("results_pool", module)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _row(pool: ModuleType, name: str, real: list[float], synthetic: float) -> dict[str, object]:
+    sets = dict(zip(pool.REAL, real, strict=True))
+    sets[pool.SYNTHETIC] = synthetic
+    return {"checkpoint": name, "auc_by_set": sets}
+
+
+def test_the_worst_real_set_ranks_and_the_mean_breaks_ties(tmp_path: Path) -> None:
+    pool = _pool()
+    rows = [
+        # the best mean, but one weak set: ranked by that set (0.50)
+        _row(pool, "a/epochs/epoch_001_ema.pt", [0.90, 0.90, 0.90, 0.50], 0.90),
+        # worst set 0.6000 (mean 0.64); within 0.1 point of it: worst 0.5995, mean 0.68
+        _row(pool, "b/epochs/epoch_002_ema.pt", [0.60, 0.60, 0.60, 0.60], 0.80),
+        _row(pool, "c/soup_5_8.pt", [0.5995, 0.80, 0.70, 0.70], 0.60),
+        # trained weights of one epoch: never a candidate, however good
+        _row(pool, "d/epochs/epoch_003.pt", [0.95, 0.95, 0.95, 0.95], 0.95),
+    ]
+    path = tmp_path / "scores.json"
+    path.write_text(json.dumps(rows))
+    candidates = pool.load([path])
+    ranked = pool.rank([c for c in candidates if c.averaged])
+    assert [c.checkpoint for c in ranked] == [
+        "c/soup_5_8.pt",  # tied with b on the worst set, higher mean (0.680 vs 0.640)
+        "b/epochs/epoch_002_ema.pt",
+        "a/epochs/epoch_001_ema.pt",
+    ]
+    assert ranked[2].worst == 0.50 and abs(ranked[2].mean - 0.82) < 1e-12
+
+
+def test_a_later_score_of_a_checkpoint_replaces_the_earlier(tmp_path: Path) -> None:
+    pool = _pool()
+    first, second = tmp_path / "1.json", tmp_path / "2.json"
+    first.write_text(json.dumps([_row(pool, "x_ema.pt", [0.1, 0.1, 0.1, 0.1], 0.1)]))
+    second.write_text(json.dumps([_row(pool, "x_ema.pt", [0.7, 0.7, 0.7, 0.7], 0.7)]))
+    (candidate,) = pool.load([first, second])
+    assert candidate.worst == 0.7
