@@ -6,9 +6,7 @@ is the real one, under uvicorn on loopback, with a tiny ONNX model (no torch).
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from types import ModuleType
 from typing import Any
@@ -29,17 +27,6 @@ CHROMIUM_ARGS = [
 SMOOTHED_RGB = (0x33, 0xFF, 0x66)  # app.js SMOOTHED_COLOUR
 
 pytestmark = pytest.mark.browser
-
-
-def _live_service() -> ModuleType:
-    """tests/clients/live_service.py (the tiny model and the service process), loaded by path."""
-    path = Path(__file__).parent / "clients" / "live_service.py"
-    spec = importlib.util.spec_from_file_location("live_service", path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault("live_service", module)
-    spec.loader.exec_module(module)
-    return module
 
 
 def _write_webm(path: Path, frames: int = 50, width: int = 320, height: int = 180) -> Path:
@@ -91,8 +78,9 @@ def browser_context(playwright: Any, tmp_path_factory: pytest.TempPathFactory) -
 
 
 @pytest.fixture(scope="module")
-def live() -> ModuleType:
-    return _live_service()
+def live(load_script: Callable[[str], ModuleType]) -> ModuleType:
+    """tests/clients/live_service.py: the tiny model and the service process."""
+    return load_script("tests/clients/live_service.py")
 
 
 @pytest.fixture(scope="module")

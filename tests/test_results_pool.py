@@ -2,23 +2,17 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
+from collections.abc import Callable
 from pathlib import Path
 from types import ModuleType
 
-REPO = Path(__file__).resolve().parents[1]
+import pytest
 
 
-def _pool() -> ModuleType:
-    path = REPO / "docs" / "results" / "pool.py"
-    spec = importlib.util.spec_from_file_location("results_pool", path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault("results_pool", module)
-    spec.loader.exec_module(module)
-    return module
+@pytest.fixture
+def pool(load_script: Callable[[str], ModuleType]) -> ModuleType:
+    return load_script("docs/results/pool.py")
 
 
 def _row(pool: ModuleType, name: str, real: list[float], synthetic: float) -> dict[str, object]:
@@ -27,8 +21,9 @@ def _row(pool: ModuleType, name: str, real: list[float], synthetic: float) -> di
     return {"checkpoint": name, "auc_by_set": sets}
 
 
-def test_the_worst_real_set_ranks_and_the_mean_breaks_ties(tmp_path: Path) -> None:
-    pool = _pool()
+def test_the_worst_real_set_ranks_and_the_mean_breaks_ties(
+    pool: ModuleType, tmp_path: Path
+) -> None:
     rows = [
         # the best mean, but one weak set: ranked by that set (0.50)
         _row(pool, "a/epochs/epoch_001_ema.pt", [0.90, 0.90, 0.90, 0.50], 0.90),
@@ -50,8 +45,9 @@ def test_the_worst_real_set_ranks_and_the_mean_breaks_ties(tmp_path: Path) -> No
     assert ranked[2].worst == 0.50 and abs(ranked[2].mean - 0.82) < 1e-12
 
 
-def test_a_later_score_of_a_checkpoint_replaces_the_earlier(tmp_path: Path) -> None:
-    pool = _pool()
+def test_a_later_score_of_a_checkpoint_replaces_the_earlier(
+    pool: ModuleType, tmp_path: Path
+) -> None:
     first, second = tmp_path / "1.json", tmp_path / "2.json"
     first.write_text(json.dumps([_row(pool, "x_ema.pt", [0.1, 0.1, 0.1, 0.1], 0.1)]))
     second.write_text(json.dumps([_row(pool, "x_ema.pt", [0.7, 0.7, 0.7, 0.7], 0.7)]))

@@ -43,11 +43,9 @@ S5B="--lr 0.0001 --warmup-steps 13 --epochs 8 --clips-per-epoch 240 --checkpoint
  --batch-sequences 8 --ema 0.98"
 # Stage 6 (session 6): as 5b at a quarter of the peak lr over a 6-epoch cosine; candidates are
 # averaged weights only, scored by the worst real validation set (docs/results/campaign.md).
-S6="--lr 0.000025 --warmup-steps 13 --epochs 6 --clips-per-epoch 240 --checkpoint-minutes 5 \
- --batch-sequences 8 --ema 0.98"
+S6="$S5B --lr 0.000025 --epochs 6"  # a later flag wins
 # Stage 7 (started session 6, to be resumed): stage 6's settings over a 12-epoch cosine.
-S7="--lr 0.000025 --warmup-steps 13 --epochs 12 --clips-per-epoch 240 --checkpoint-minutes 5 \
- --batch-sequences 8 --ema 0.98"
+S7="$S6 --epochs 12"
 stem="backbone._conv_stem backbone._bn0"
 blocks() { for i in $(seq 0 "$1"); do printf ' backbone._blocks.%d.' "$i"; done; }
 COMMON="--batch-sequences 2 --clip-length 8 --clips-per-epoch 160 \

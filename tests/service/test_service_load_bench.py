@@ -4,8 +4,7 @@ accounted for, the engine timed beside (no timing is asserted)."""
 from __future__ import annotations
 
 import asyncio
-import importlib.util
-import sys
+from collections.abc import Callable
 from pathlib import Path
 from types import ModuleType
 
@@ -13,27 +12,16 @@ import pytest
 
 from service.process import ServiceProcess
 
-REPO = Path(__file__).resolve().parents[2]
-
 pytestmark = pytest.mark.slow
 
 
-def _load_bench() -> ModuleType:
-    path = REPO / "bench" / "load.py"
-    if not path.is_file():  # the serve-only runtime test copies the service and its tests only
-        pytest.skip(f"{path} is absent")
-    spec = importlib.util.spec_from_file_location("bench_load", path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault("bench_load", module)
-    spec.loader.exec_module(module)
-    return module
-
-
 def test_the_load_benchmark_runs_on_synthetic_frames(
-    toy_models: dict[str, Path], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    toy_models: dict[str, Path],
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    load_script: Callable[[str], ModuleType],
 ) -> None:
-    bench = _load_bench()
+    bench = load_script("bench/load.py")
     monkeypatch.setattr(bench, "KITTI_FRAMES", tmp_path / "absent")
     frames, source = bench.load_frames(3, 80)
     assert len(frames) == 3 and source.startswith("synthetic")
