@@ -30,7 +30,7 @@ import shutil
 import sys
 import tempfile
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -241,8 +241,8 @@ def _image_motion(track: CameraTrack, frame: int) -> tuple[float, float]:
     return float(k.fx * v[0] / v[2]), float(k.fy * v[1] / v[2])
 
 
-def render_frames(plan: SequencePlan) -> list[tuple[np.ndarray, RenderResult]]:
-    """Render and develop every frame in memory: ``[(rgb uint8 (H, W, 3), raw render), ...]``."""
+def _developed(plan: SequencePlan) -> Iterator[tuple[np.ndarray, RenderResult]]:
+    """Render and develop ``plan``'s frames one at a time: ``(rgb uint8 (H, W, 3), raw render)``."""
     renderer = Renderer(plan.track, plan.scene)
     developer = Developer(
         plan.camera,
@@ -250,11 +250,14 @@ def render_frames(plan: SequencePlan) -> list[tuple[np.ndarray, RenderResult]]:
         plan.track.width,
         plan.track.height,
     )
-    out = []
     for i in range(plan.frames):
         raw = renderer.render(i)
-        out.append((developer.develop(raw.rgb, _image_motion(plan.track, i)), raw))
-    return out
+        yield developer.develop(raw.rgb, _image_motion(plan.track, i)), raw
+
+
+def render_frames(plan: SequencePlan) -> list[tuple[np.ndarray, RenderResult]]:
+    """Render and develop every frame in memory: ``[(rgb uint8 (H, W, 3), raw render), ...]``."""
+    return list(_developed(plan))
 
 
 def write_sequence(
@@ -268,17 +271,8 @@ def write_sequence(
         return target
     tmp = Path(tempfile.mkdtemp(dir=root, prefix=f".{plan.name}.", suffix=".tmp"))
     try:
-        renderer = Renderer(plan.track, plan.scene)
-        developer = Developer(
-            plan.camera,
-            np.random.default_rng([plan.seed, plan.index, 2]),
-            plan.track.width,
-            plan.track.height,
-        )
         labels = []
-        for i in range(plan.frames):
-            raw = renderer.render(i)
-            rgb = developer.develop(raw.rgb, _image_motion(plan.track, i))
+        for i, (rgb, _raw) in enumerate(_developed(plan)):
             label = frame_label(plan, i)
             (tmp / label.image).write_bytes(encode_jpeg(rgb, plan.camera.jpeg_quality))
             labels.append(label)

@@ -106,6 +106,14 @@ def test_same_seed_same_bytes(tmp_path: Path) -> None:
     assert (c[0] / "labels.jsonl").read_bytes() != (a[0] / "labels.jsonl").read_bytes()
 
 
+def test_written_frames_are_the_in_memory_frames(tmp_path: Path) -> None:
+    plan = plan_sequence(0, 3, seed=7, size=SIZE)
+    folder = synth.write_sequence(plan, tmp_path)
+    for i, (rgb, _raw) in enumerate(render_frames(plan)):
+        written = (folder / frame_label(plan, i).image).read_bytes()
+        assert written == synth.encode_jpeg(rgb, plan.camera.jpeg_quality)
+
+
 def test_labels_round_trip_and_pose_extras(tmp_path: Path) -> None:
     (folder,) = render_dataset(tmp_path, 1, 4, seed=5, size=SIZE)
     labels = read_labels(folder)
