@@ -1,9 +1,11 @@
 #!/bin/bash
 # Evaluates the checkpoints the selection rule of docs/results/campaign.md picked (stage 6 since
-# session 6) beside the stage-1 default and twin and the stage-5 pair (served in session 5), against
-# the baselines on the validation and report-only sets, then writes docs/results/README.md
-# (summary.py). ~20 min on 2 cores.
-#   MODEL=... SINGLE=... NAME=... SINGLE_NAME=... THREADS=2 docs/results/evaluate_campaign.sh
+# session 6) beside the stage-1 default and twin and the previously served pair (PREV, stage 5's
+# by default), against the baselines on the validation and report-only sets, then writes
+# docs/results/README.md (summary.py: its tables take the compared rows from the metrics files).
+# ~20 min on 2 cores.
+#   MODEL=... SINGLE=... NAME=... SINGLE_NAME=... [PREV_LABEL=stage-6 PREV=... PREV_TWIN=...] \
+#     THREADS=2 docs/results/evaluate_campaign.sh
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 MODEL=${MODEL:-models/default.onnx}
@@ -12,14 +14,15 @@ NAME=${NAME:-tchl_effnet s6}
 SINGLE_NAME=${SINGLE_NAME:-single_effnet s6}
 STAGE1=${STAGE1:-models/campaign/stage1_default.onnx}
 STAGE1_TWIN=${STAGE1_TWIN:-models/campaign/stage1_single.onnx}
-STAGE5=${STAGE5:-models/campaign/stage5_default.onnx}
-STAGE5_TWIN=${STAGE5_TWIN:-models/campaign/stage5_single.onnx}
+PREV_LABEL=${PREV_LABEL:-stage-5}
+PREV=${PREV:-models/campaign/stage5_default.onnx}
+PREV_TWIN=${PREV_TWIN:-models/campaign/stage5_single.onnx}
 K=data_cache/kitti/original O=data_cache/odometry/original OP=data_cache/odometry/paper
 # the training mean of stage 5's training data (drive 0009, sequence 06, York Urban, synthetic)
 MEAN="data_cache/synth_train $K/2011_09_26_drive_0009 $O/odometry_06_image_0 data_cache/yud/train"
 EVAL=(.venv/bin/horizon evaluate --model "$MODEL" --single "$SINGLE" --name "$NAME"
       --single-name "$SINGLE_NAME" --compare "stage-1 default=$STAGE1"
-      "stage-1 twin=$STAGE1_TWIN" "stage-5 default=$STAGE5" "stage-5 twin=$STAGE5_TWIN"
+      "stage-1 twin=$STAGE1_TWIN" "$PREV_LABEL default=$PREV" "$PREV_LABEL twin=$PREV_TWIN"
       --train-mean-from $MEAN
       --vp --prediction-cache runs/prediction_cache --max-plots 3 --threads "${THREADS:-2}")
 R=${R:-docs/results}  # another folder: a dry run that fills the prediction cache

@@ -23,30 +23,36 @@ SETS = [
     ("synth_test", "held-out synthetic test sequences"),
 ]
 STAGE1 = "compare:stage-1 default"
-ORDER = [
-    "model",
-    "model_smoothed",
-    "single",
-    "single_smoothed",
-    STAGE1,
-    "compare:stage-1 twin",
-    "compare:stage-4 default",
-    "training_mean",
-    "mount_prior",
-    "vp",
-]
-COMPACT = [
+SERVED = [
     ("model", "default (served)"),
     ("model_smoothed", "+ smoothing"),
     ("single", "twin (served)"),
-    (STAGE1, "stage-1 default"),
-    ("compare:stage-1 twin", "stage-1 twin"),
-    ("compare:stage-5 default", "stage-5 default"),
-    ("compare:stage-5 twin", "stage-5 twin"),
+    ("single_smoothed", "twin + smoothing"),
+]
+BASELINES = [
     ("training_mean", "training mean"),
     ("mount_prior", "mount prior"),
     ("vp", "vanishing points"),
 ]
+# The compact table leaves out the twin's smoothed row (the full tables keep it).
+COMPACT_SKIP = {"single_smoothed"}
+
+
+def _compared(docs: dict) -> list[tuple[str, str]]:
+    """The ``--compare`` rows (``compare:<name>``) in the order the evaluations list them."""
+    keys: dict[str, str] = {}
+    for doc in docs.values():
+        for key in doc["methods"]:
+            if key.startswith("compare:"):
+                keys.setdefault(key, key.removeprefix("compare:"))
+    return list(keys.items())
+
+
+def columns(docs: dict) -> list[tuple[str, str]]:
+    """Every method row, served models first, then the compared checkpoints, then baselines."""
+    return [*SERVED, *_compared(docs), *BASELINES]
+
+
 # Issue 15's must-show sets: real video, validation (0013, 04) and drive 0005 (test).
 REAL_VIDEO = [
     "kitti0013",
@@ -69,12 +75,12 @@ def _load() -> dict[str, dict]:
     return docs
 
 
-def _table(doc: dict) -> list[str]:
+def _table(doc: dict, order: list[tuple[str, str]]) -> list[str]:
     lines = [
         "| method | AUC (%) | A_TV (×10⁻³) | MSE (×10⁻³) | pose AUC (%) |",
         "|---|---|---|---|---|",
     ]
-    for key in ORDER:
+    for key, _ in order:
         m = doc["methods"].get(key)
         if m is None:
             continue
@@ -100,16 +106,17 @@ def _check(docs: dict, name: str, a: str, op: str, b: str, metric: str) -> str |
 
 def compact_table(docs: dict) -> list[str]:
     """One row per set, one AUC column per method: the README's results block."""
-    header = ["set", *(label for _, label in COMPACT)]
+    compact = [(k, label) for k, label in columns(docs) if k not in COMPACT_SKIP]
+    header = ["set", *(label for _, label in compact)]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for name, title in SETS:
         doc = docs.get(name)
         if doc is None:
             continue
         cells = []
-        values = {k: doc["methods"][k]["auc_horizon"] for k, _ in COMPACT if k in doc["methods"]}
+        values = {k: doc["methods"][k]["auc_horizon"] for k, _ in compact if k in doc["methods"]}
         best = max(values.values()) if values else None
-        for key, _ in COMPACT:
+        for key, _ in compact:
             if key not in values:
                 cells.append("–")
                 continue
@@ -131,7 +138,7 @@ def main() -> None:
     ]
     for name, title in SETS:
         if name in docs:
-            lines += [f"## {title} (`{name}/`)", "", *_table(docs[name]), ""]
+            lines += [f"## {title} (`{name}/`)", "", *_table(docs[name], columns(docs)), ""]
     checks = []
     for name in REAL_VIDEO:
         checks += [
