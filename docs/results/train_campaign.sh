@@ -46,6 +46,11 @@ S5B="--lr 0.0001 --warmup-steps 13 --epochs 8 --clips-per-epoch 240 --checkpoint
 S6="$S5B --lr 0.000025 --epochs 6"  # a later flag wins
 # Stage 7 (started session 6, to be resumed): stage 6's settings over a 12-epoch cosine.
 S7="$S6 --epochs 12"
+# Stage 8 (session 7): the stage-7 settings on 24-frame clips (3 per step, 72 frames, 30 steps an
+# epoch), 8 epochs, fine-tuning the stage-6 pick: the temporal model lost roll past its 8-frame
+# training clips (docs/results/campaign.md, stage 8).
+S8="$S7 --epochs 8 --clip-length 24 --batch-sequences 3 --clips-per-epoch 90"
+S6_PICK=runs/campaign/default_s6/epochs/epoch_005_ema.pt
 stem="backbone._conv_stem backbone._bn0"
 blocks() { for i in $(seq 0 "$1"); do printf ' backbone._blocks.%d.' "$i"; done; }
 COMMON="--batch-sequences 2 --clip-length 8 --clips-per-epoch 160 \
@@ -71,6 +76,7 @@ case $run in
   *_s5b) stage="--data $MIX5 --val $VAL5 --init-from $init $S5B";;
   *_s6) stage="--data $MIX5 --val $VAL5 --init-from $init $S6";;
   *_s7) stage="--data $MIX5 --val $VAL5 --init-from $init $S7";;
+  default_s8) stage="--data $MIX5 --val $VAL5 --init-from $S6_PICK $S8";;
   *) echo "unknown run $run" >&2; exit 2;;
 esac
 # shellcheck disable=SC2086
