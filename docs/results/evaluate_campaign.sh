@@ -16,13 +16,15 @@ STAGE1=${STAGE1:-models/campaign/stage1_default.onnx}
 STAGE1_TWIN=${STAGE1_TWIN:-models/campaign/stage1_single.onnx}
 PREV_LABEL=${PREV_LABEL:-stage-5}
 PREV=${PREV:-models/campaign/stage5_default.onnx}
-PREV_TWIN=${PREV_TWIN:-models/campaign/stage5_single.onnx}
+PREV_TWIN=${PREV_TWIN-models/campaign/stage5_single.onnx}
 K=data_cache/kitti/original O=data_cache/odometry/original OP=data_cache/odometry/paper
 # the training mean of stage 5's training data (drive 0009, sequence 06, York Urban, synthetic)
 MEAN="data_cache/synth_train $K/2011_09_26_drive_0009 $O/odometry_06_image_0 data_cache/yud/train"
+COMPARE=("stage-1 default=$STAGE1" "stage-1 twin=$STAGE1_TWIN" "$PREV_LABEL default=$PREV")
+# PREV_TWIN= (empty) when the served twin did not change
+[ -n "$PREV_TWIN" ] && COMPARE+=("$PREV_LABEL twin=$PREV_TWIN")
 EVAL=(.venv/bin/horizon evaluate --model "$MODEL" --single "$SINGLE" --name "$NAME"
-      --single-name "$SINGLE_NAME" --compare "stage-1 default=$STAGE1"
-      "stage-1 twin=$STAGE1_TWIN" "$PREV_LABEL default=$PREV" "$PREV_LABEL twin=$PREV_TWIN"
+      --single-name "$SINGLE_NAME" --compare "${COMPARE[@]}"
       --train-mean-from $MEAN
       --vp --prediction-cache runs/prediction_cache --max-plots 3 --threads "${THREADS:-2}")
 R=${R:-docs/results}  # another folder: a dry run that fills the prediction cache
