@@ -1,7 +1,8 @@
 #!/bin/bash
-# Evaluates the checkpoints the selection rule of docs/results/campaign.md picked (stage 6 since
-# session 6) beside the stage-1 default and twin and the previously served pair (PREV, stage 5's
-# by default), against the baselines on the validation and report-only sets, then writes
+# Evaluates the checkpoints the selection rule of docs/results/campaign.md picked (the stage-7
+# default and the stage-6 twin since session 7) beside the stage-1 default and twin and the
+# previously served default (PREV, stage 6's; PREV_TWIN too where the twin changed), against
+# the baselines on the validation and report-only sets, then writes
 # docs/results/README.md (summary.py: its tables take the compared rows from the metrics files).
 # ~20 min on 2 cores.
 #   MODEL=... SINGLE=... NAME=... SINGLE_NAME=... [PREV_LABEL=stage-6 PREV=... PREV_TWIN=...] \
@@ -10,13 +11,13 @@ set -euo pipefail
 cd "$(dirname "$0")/../.."
 MODEL=${MODEL:-models/default.onnx}
 SINGLE=${SINGLE:-models/single.onnx}
-NAME=${NAME:-tchl_effnet s6}
+NAME=${NAME:-tchl_effnet s7}
 SINGLE_NAME=${SINGLE_NAME:-single_effnet s6}
 STAGE1=${STAGE1:-models/campaign/stage1_default.onnx}
 STAGE1_TWIN=${STAGE1_TWIN:-models/campaign/stage1_single.onnx}
-PREV_LABEL=${PREV_LABEL:-stage-5}
-PREV=${PREV:-models/campaign/stage5_default.onnx}
-PREV_TWIN=${PREV_TWIN-models/campaign/stage5_single.onnx}
+PREV_LABEL=${PREV_LABEL:-stage-6}
+PREV=${PREV:-models/campaign/stage6_default.onnx}
+PREV_TWIN=${PREV_TWIN:-}
 K=data_cache/kitti/original O=data_cache/odometry/original OP=data_cache/odometry/paper
 # the training mean of stage 5's training data (drive 0009, sequence 06, York Urban, synthetic)
 MEAN="data_cache/synth_train $K/2011_09_26_drive_0009 $O/odometry_06_image_0 data_cache/yud/train"

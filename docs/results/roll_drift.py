@@ -3,9 +3,10 @@
 Reads ``horizon evaluate``'s ``per_frame.csv`` (one row per frame, each method's line by its
 heights at the borders) and prints, per method and per band of frame indices, the mean ratio of the
 predicted to the true line slope on frames whose true line is tilted by at least ``--min-deg``
-(1.0: the whole roll; 0: a level line), and the mean ``L_e`` over every frame of the band. A
-recurrent model trained on short clips whose ratio falls with the frame index is losing the roll
-as its state runs past the clip length::
+(1.0: the whole roll; 0: a level line), and the mean ``L_e`` over every frame of the band. Frame
+index goes with content (every mount of a re-mounted set shares its frames), so a fall is the
+recurrent state's only where the same network run with its state reset, or the twin, does not
+share it::
 
     .venv/bin/python docs/results/roll_drift.py docs/results/odometry04_remount [--methods model single]
 """

@@ -47,8 +47,8 @@ S6="$S5B --lr 0.000025 --epochs 6"  # a later flag wins
 # Stage 7 (started session 6, to be resumed): stage 6's settings over a 12-epoch cosine.
 S7="$S6 --epochs 12"
 # Stage 8 (session 7): the stage-7 settings on 24-frame clips (3 per step, 72 frames, 30 steps an
-# epoch), 8 epochs, fine-tuning the stage-6 pick: the temporal model lost roll past its 8-frame
-# training clips (docs/results/campaign.md, stage 8).
+# epoch), 8 epochs, fine-tuning the stage-6 pick: past its 8-frame training clips the state costs
+# the temporal model roll and drifts on the level camera (docs/results/campaign.md, stage 8).
 S8="$S7 --epochs 8 --clip-length 24 --batch-sequences 3 --clips-per-epoch 90"
 S6_PICK=runs/campaign/default_s6/epochs/epoch_005_ema.pt
 stem="backbone._conv_stem backbone._bn0"
