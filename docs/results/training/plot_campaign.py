@@ -3,7 +3,7 @@
 Reads ``runs/campaign/<run>/epochs.csv`` (written by ``horizon train``), copies each into
 ``docs/results/training/campaign_<run>_epochs.csv`` and draws the stage's figure
 (``campaign_learning_curve.png`` for stage 3, ``campaign_s4_learning_curve.png`` for stage 4,
-``campaign_s5_learning_curve.png`` for stages 5 and 6, which share their sets): one panel per
+``campaign_s5_learning_curve.png`` for stages 5-8, which share their sets): one panel per
 validation set plus the selection score (their mean), a line per run (dashed: its ``--ema``
 files, scored by ``horizon validate`` into ``runs/campaign/<run>/scores_*.json``, copied beside
 the CSVs), frames seen (optimiser steps x frames per step) on the x axis and the CPU-hours of
@@ -45,17 +45,27 @@ FIGURES = {
 
 
 # a stage's runs, by their folder names under runs/campaign/ (stage 4's end in _s4, stage 5's in
-# _s5 or _s5b, stage 6's in _s6: drawn with stage 5, the same validation sets)
+# _s5 or _s5b; stages 6-8's in _s6, _s7, _s8: drawn with stage 5, the same validation sets)
 def stage_of(run: str) -> str:
-    for suffix, stage in (("_s4", "s4"), ("_s5", "s5"), ("_s5b", "s5"), ("_s6", "s5")):
+    for suffix in ("_s5", "_s5b", "_s6", "_s7", "_s8"):
         if run.endswith(suffix):
-            return stage
-    return "s3"
+            return "s5"
+    return "s4" if run.endswith("_s4") else "s3"
+
+
+# B x S by stage (train_campaign.sh): 8 clips of 8 from stage 5b, 3 of 24 in stage 8, else 2 of 8
+STEP_FRAMES = {"_s5b": 64, "_s6": 64, "_s7": 64, "_s8": 72}
+# Runs that continue another run's pick: the frames that pick had seen (default_s8 fine-tunes
+# default_s6's EMA at epoch 5, 150 steps of 64 frames).
+INIT_FRAMES = {"default_s8": 150 * 64}
 
 
 def frames_per_step(run: str) -> int:
-    """B x S of a run: stages 5b and 6 step on 8 clips, every other run on 2."""
-    return 4 * FRAMES_PER_STEP if run.endswith(("_s5b", "_s6")) else FRAMES_PER_STEP
+    """B x S of a run, by its stage's suffix."""
+    for suffix, frames in STEP_FRAMES.items():
+        if run.endswith(suffix):
+            return frames
+    return FRAMES_PER_STEP
 
 
 # Runs that start from the stage-1 weights get a point at 0 frames: the stage-1 model on the same
@@ -72,6 +82,7 @@ STAGE1_ROWS = {
     "default_s5b": "model",
     "twin_s5b": "single",
     "default_s6": "model",
+    "default_s7": "model",
 }
 
 
@@ -93,6 +104,7 @@ def stage1_start(run: str, stage: str) -> dict[str, float] | None:
 def read_run(path: Path, stage: str) -> list[dict[str, float]]:
     short = dict(SETS[stage])
     per_step = frames_per_step(path.parent.name)
+    start = INIT_FRAMES.get(path.parent.name, 0)
     rows = []
     with path.open() as fh:
         for row in csv.DictReader(fh):
@@ -100,7 +112,7 @@ def read_run(path: Path, stage: str) -> list[dict[str, float]]:
             rows.append(
                 {
                     "epoch": float(row["epoch"]),
-                    "frames": float(int(row["global_step"]) * per_step),
+                    "frames": float(start + int(row["global_step"]) * per_step),
                     "hours": float(row["elapsed_s"]) / 3600.0,
                     "score": float(row["val_auc"]),
                     **{short.get(k, k): float(v) for k, v in by_set.items()},
