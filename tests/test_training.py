@@ -13,6 +13,7 @@ import torch
 from tiny_data import write_tiny_dataset
 
 from horizon import training
+from horizon.metrics import horizon_auc
 from horizon.models import load_checkpoint
 
 TINY_MODEL = ["input_width=64", "input_height=32", "hidden=8", "head_hidden=16", "init=random"]
@@ -391,6 +392,17 @@ def test_validate_scores_a_checkpoint_as_the_run_scored_its_epoch(
     own = tmp_path / "own.json"
     assert horizon(["validate", *kept, "--json", str(own)]) == 0
     assert [r["score"] for r in json.loads(own.read_text())] == [r["score"] for r in rows]
+    assert all("errors" not in row for row in rows)
+    # --per-frame: every frame's L_e by set and sequence, from which the set's AUC follows
+    frames = tmp_path / "frames.json"
+    argv = ["validate", kept[1], "--val", str(tiny / "val"), "--json", str(frames), "--per-frame"]
+    assert horizon(argv) == 0
+    (row,) = json.loads(frames.read_text())
+    (by_sequence,) = row["errors"].values()
+    assert [len(errors) for errors in by_sequence.values()] == [8]  # one sequence of 8 frames
+    every = [e for errors in by_sequence.values() for e in errors]
+    assert horizon_auc(every) == pytest.approx(row["auc_by_set"][str(tiny / "val")])
+    assert row["score"] == rows[1]["score"]
     assert horizon(["validate", str(tmp_path / "nothing.pt"), "--val", str(tiny / "val")]) == 2
     assert "no such checkpoint" in capsys.readouterr().err
     unvalidated = tmp_path / "unvalidated"

@@ -20,10 +20,11 @@ from typing import Any
 
 
 def score_checkpoints(
-    paths: list[Path], specs: list[str] | None = None, threads: int = 0
+    paths: list[Path], specs: list[str] | None = None, threads: int = 0, per_frame: bool = False
 ) -> list[dict[str, Any]]:
     """``[{"checkpoint", "score", "auc_by_set", "mean_error"}]`` for each path, in order, on
-    ``specs`` or (``None``) on the ``--val`` sets of the run that saved each checkpoint.
+    ``specs`` or (``None``) on the ``--val`` sets of the run that saved each checkpoint; with
+    ``per_frame``, each row also has ``"errors"``: ``{set: {sequence: [L_e per frame]}}``.
 
     Raises:
         ValueError: ``specs`` is ``None`` and a checkpoint records no validation sets.
@@ -44,15 +45,17 @@ def score_checkpoints(
         sets = specs if specs is not None else extra.get("args", {}).get("val")
         if not sets:
             raise ValueError(f"{path} records no validation sets; give --val")
-        by_set, mean_error = validate(model, sets, torch.device("cpu"))
-        rows.append(
-            {
-                "checkpoint": str(path),
-                "score": float(np.mean(list(by_set.values()))) if by_set else float("nan"),
-                "auc_by_set": by_set,
-                "mean_error": mean_error,
-            }
-        )
+        errors: dict[str, dict[str, list[float]]] = {}
+        by_set, mean_error = validate(model, sets, torch.device("cpu"), errors_out=errors)
+        row: dict[str, Any] = {
+            "checkpoint": str(path),
+            "score": float(np.mean(list(by_set.values()))) if by_set else float("nan"),
+            "auc_by_set": by_set,
+            "mean_error": mean_error,
+        }
+        if per_frame:
+            row["errors"] = errors
+        rows.append(row)
     return rows
 
 
@@ -71,13 +74,18 @@ def main(argv: list[str]) -> int:
     )
     parser.add_argument("--threads", type=int, default=0, help="torch threads (0: default)")
     parser.add_argument("--json", type=Path, help="also write the scores here")
+    parser.add_argument(
+        "--per-frame",
+        action="store_true",
+        help="also write each frame's L_e, by set and sequence, into --json (for a bootstrap)",
+    )
     args = parser.parse_args(argv)
     missing = [str(p) for p in args.checkpoints if not p.is_file()]
     if missing:
         print(f"horizon validate: no such checkpoint: {', '.join(missing)}", file=sys.stderr)
         return 2
     try:
-        rows = score_checkpoints(args.checkpoints, args.val, args.threads)
+        rows = score_checkpoints(args.checkpoints, args.val, args.threads, args.per_frame)
     except ValueError as exc:
         print(f"horizon validate: {exc}", file=sys.stderr)
         return 2

@@ -16,6 +16,7 @@ def validate(
     device: torch.device,
     max_sequences: int = 0,
     chunk_frames: int = 16,
+    errors_out: dict[str, dict[str, list[float]]] | None = None,
 ) -> tuple[dict[str, float], float]:
     """Validation AUC per spec and the mean ``L_e`` over all of them.
 
@@ -30,6 +31,8 @@ def validate(
         device: where the model runs.
         max_sequences: at most this many sequences per spec (0: all).
         chunk_frames: frames per forward call.
+        errors_out: if given, filled with every frame's ``L_e`` as ``{spec: {sequence name:
+            [L_e per frame, in order]}}`` (what a bootstrap over sequences resamples).
 
     Returns:
         ``({spec: AUC}, mean L_e)``; ``({}, nan)`` when no frame was evaluated.
@@ -55,11 +58,15 @@ def validate(
                     tensor = item.frames(start, min(len(item), start + chunk_frames))[None]
                     offset, slope, state = model(tensor.to(device).float(), state)
                     predictions += list(zip(offset[0].tolist(), slope[0].tolist(), strict=True))
+                sequence_errors = []
                 for (o, s), fit, label in zip(predictions, item.fits, item.labels, strict=True):
                     estimate = fit.inverse(
                         Horizon.from_normalized(o, s, config.input_width, config.input_height)
                     )
-                    spec_errors.append(max_horizon_error(estimate, label.horizon))
+                    sequence_errors.append(max_horizon_error(estimate, label.horizon))
+                spec_errors += sequence_errors
+                if errors_out is not None:
+                    errors_out.setdefault(spec, {})[item.name] = sequence_errors
     everything = [e for values in errors.values() for e in values]
     if not everything:
         return {}, float("nan")
