@@ -53,3 +53,31 @@ def test_a_later_score_of_a_checkpoint_replaces_the_earlier(
     second.write_text(json.dumps([_row(pool, "x_ema.pt", [0.7, 0.7, 0.7, 0.7], 0.7)]))
     (candidate,) = pool.load([first, second])
     assert candidate.worst == 0.7
+
+
+def _errors(pool: ModuleType, per_sequence: dict[str, list[float]]) -> dict[str, object]:
+    """Every real set: six re-mounted sequences of 20 frames, or one of 60 (blocks of 10)."""
+    errors: dict[str, object] = {}
+    for i, name in enumerate(pool.REAL):
+        if i % 2:  # a re-mounted set: several sequences
+            errors[name] = {f"m{k}": [per_sequence[f"m{k}"][0]] * 20 for k in range(6)}
+        else:  # a set as recorded: one sequence
+            errors[name] = {"only": [e for k in range(6) for e in [per_sequence[f"m{k}"][0]] * 10]}
+    return errors
+
+
+def test_the_paired_bootstrap_lets_only_a_lead_the_noise_carries_replace(
+    pool: ModuleType,
+) -> None:
+    incumbent = _errors(pool, {f"m{k}": [0.05] for k in range(6)})
+    better = _errors(pool, {f"m{k}": [0.02] for k in range(6)})
+    same = _errors(pool, {f"m{k}": [0.05] for k in range(6)})
+    # better on one sequence, much worse on another: a lead some draws reverse
+    mixed = _errors(pool, {"m0": [0.0], "m1": [0.2], **{f"m{k}": [0.05] for k in range(2, 6)}})
+    assert pool.paired_lower_bound(better, incumbent, draws=200) > 0.05
+    assert pool.paired_lower_bound(same, incumbent, draws=200) == 0.0
+    assert pool.paired_lower_bound(mixed, incumbent, draws=200) < 0.0
+    other = _errors(pool, {f"m{k}": [0.02] for k in range(6)})
+    other[pool.REAL[1]] = {"elsewhere": [0.02] * 20}
+    with pytest.raises(ValueError, match="different sequences"):
+        pool.paired_lower_bound(other, incumbent, draws=10)

@@ -40,10 +40,15 @@ TIE = 0.001  # 0.1 point of AUC
 STAGE1 = {"default": "runs/stage1/default.pt", "twin": "runs/stage1/single.pt"}
 
 
+# {set: {sequence: [L_e per frame]}}, from `horizon validate --per-frame`
+Errors = dict[str, dict[str, list[float]]]
+
+
 @dataclass(frozen=True)
 class Candidate:
     checkpoint: str
     auc_by_set: dict[str, float]
+    errors: Errors | None = None
 
     @property
     def worst(self) -> float:
@@ -67,7 +72,7 @@ def load(paths: list[Path]) -> list[Candidate]:
         for row in json.loads(path.read_text()):
             sets = row["auc_by_set"]
             if all(name in sets for name in (*REAL, SYNTHETIC)):
-                found[row["checkpoint"]] = Candidate(row["checkpoint"], sets)
+                found[row["checkpoint"]] = Candidate(row["checkpoint"], sets, row.get("errors"))
     return list(found.values())
 
 
@@ -80,6 +85,43 @@ def rank(candidates: list[Candidate]) -> list[Candidate]:
         rest = [c for c in ordered if c not in top]
         ordered = sorted(top, key=lambda c: -c.mean) + rest
     return ordered
+
+
+def paired_lower_bound(
+    candidate: Errors,
+    incumbent: Errors,
+    draws: int = 2000,
+    seed: int = 0,
+    block: int = 10,
+    quantile: float = 0.05,
+) -> float:
+    """The ``quantile`` of (candidate minus incumbent) worst-real-set AUC over paired bootstrap
+    draws: each draw resamples every real set's sequences with replacement (a set of one sequence:
+    its blocks of ``block`` frames), the same draw for both models (stage 9's proposed rule)."""
+    import numpy as np
+
+    from horizon.metrics import horizon_auc
+
+    rng = np.random.default_rng(seed)
+    units: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
+    for name in REAL:
+        names = sorted(incumbent[name])
+        if sorted(candidate[name]) != names:
+            raise ValueError(f"{name}: the two models were scored on different sequences")
+        pairs = [(np.asarray(candidate[name][n]), np.asarray(incumbent[name][n])) for n in names]
+        if len(pairs) == 1:
+            a, b = pairs[0]
+            pairs = [(a[i : i + block], b[i : i + block]) for i in range(0, len(a), block)]
+        units[name] = pairs
+    diffs = []
+    for _ in range(draws):
+        worst_a = worst_b = float("inf")
+        for pairs in units.values():
+            pick = rng.integers(0, len(pairs), len(pairs))
+            worst_a = min(worst_a, horizon_auc(np.concatenate([pairs[i][0] for i in pick])))
+            worst_b = min(worst_b, horizon_auc(np.concatenate([pairs[i][1] for i in pick])))
+        diffs.append(worst_a - worst_b)
+    return float(np.quantile(diffs, quantile))
 
 
 def table(candidates: list[Candidate]) -> str:
@@ -104,6 +146,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("extra", nargs="*", type=Path, help="more `horizon validate --json` files")
     parser.add_argument("--model", choices=["default", "twin"], default="default")
+    parser.add_argument(
+        "--incumbent", help="the served checkpoint: print the pick's paired lead over it (stage 9)"
+    )
     args = parser.parse_args()
     files = sorted(TRAINING.glob(f"campaign_{args.model}_s[5-9]*_scores.json")) + args.extra
     everything = load(files)
@@ -118,6 +163,17 @@ def main() -> None:
         if baseline:
             verdict = "ships" if best.worst > baseline[0].worst else "does not beat stage 1"
             print(f"stage 1: {100 * baseline[0].worst:.2f} % -> the pick {verdict}")
+        served = [c for c in everything if c.checkpoint == args.incumbent]
+        if args.incumbent and best.checkpoint != args.incumbent:
+            if served and served[0].errors and best.errors:
+                bound = paired_lower_bound(best.errors, served[0].errors)
+                verdict = "replaces it" if bound > 0 else "does not replace it"
+                print(
+                    f"paired lead over {args.incumbent}, 5th percentile: {100 * bound:+.2f} "
+                    f"points -> the pick {verdict} (stage 9)"
+                )
+            else:
+                print("stage 9 needs both scored with `horizon validate --per-frame`")
 
 
 if __name__ == "__main__":
