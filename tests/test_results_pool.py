@@ -81,3 +81,15 @@ def test_the_paired_bootstrap_lets_only_a_lead_the_noise_carries_replace(
     other[pool.REAL[1]] = {"elsewhere": [0.02] * 20}
     with pytest.raises(ValueError, match="different sequences"):
         pool.paired_lower_bound(other, incumbent, draws=10)
+
+
+def test_the_stage9_verdict_names_what_it_lacks(pool: ModuleType) -> None:
+    incumbent = _errors(pool, {f"m{k}": [0.05] for k in range(6)})
+    better = _errors(pool, {f"m{k}": [0.02] for k in range(6)})
+    sets = dict.fromkeys((*pool.REAL, pool.SYNTHETIC), 0.6)
+    pick = pool.Candidate("b/epochs/epoch_002_ema.pt", sets, better)
+    served = pool.Candidate("a/epochs/epoch_001_ema.pt", sets, incumbent)
+    unscored = pool.Candidate(served.checkpoint, sets)
+    assert "replaces it" in pool.stage9_verdict(pick, [pick, served], served.checkpoint)
+    assert "not among the scored" in pool.stage9_verdict(pick, [pick], served.checkpoint)
+    assert "--per-frame" in pool.stage9_verdict(pick, [pick, unscored], served.checkpoint)

@@ -124,6 +124,21 @@ def paired_lower_bound(
     return float(np.quantile(diffs, quantile))
 
 
+def stage9_verdict(pick: Candidate, scored: list[Candidate], incumbent: str) -> str:
+    """Whether ``pick`` replaces the served ``incumbent`` by the proposed stage-9 rule."""
+    served = next((c for c in scored if c.checkpoint == incumbent), None)
+    if served is None:
+        return f"stage 9: {incumbent} is not among the scored checkpoints"
+    if not (served.errors and pick.errors):
+        return "stage 9 needs both scored with `horizon validate --per-frame`"
+    bound = paired_lower_bound(pick.errors, served.errors)
+    verdict = "replaces it" if bound > 0 else "does not replace it"
+    return (
+        f"paired lead over {incumbent}, 5th percentile: {100 * bound:+.2f} points -> the pick "
+        f"{verdict} (stage 9)"
+    )
+
+
 def table(candidates: list[Candidate]) -> str:
     head = [
         "checkpoint",
@@ -163,17 +178,8 @@ def main() -> None:
         if baseline:
             verdict = "ships" if best.worst > baseline[0].worst else "does not beat stage 1"
             print(f"stage 1: {100 * baseline[0].worst:.2f} % -> the pick {verdict}")
-        served = [c for c in everything if c.checkpoint == args.incumbent]
         if args.incumbent and best.checkpoint != args.incumbent:
-            if served and served[0].errors and best.errors:
-                bound = paired_lower_bound(best.errors, served[0].errors)
-                verdict = "replaces it" if bound > 0 else "does not replace it"
-                print(
-                    f"paired lead over {args.incumbent}, 5th percentile: {100 * bound:+.2f} "
-                    f"points -> the pick {verdict} (stage 9)"
-                )
-            else:
-                print("stage 9 needs both scored with `horizon validate --per-frame`")
+            print(stage9_verdict(best, everything, args.incumbent))
 
 
 if __name__ == "__main__":

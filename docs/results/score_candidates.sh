@@ -1,7 +1,7 @@
 #!/bin/bash
-# Scores selection candidates by the stage-5 rule (docs/results/campaign.md): the mean AUC over the
-# validation sets of the run that saved each checkpoint (stage 5's five), computed as
-# 'horizon train' validates its epochs. Writes RUN/scores_*.json, with every frame's L_e
+# Scores selection candidates on the validation sets of the run that saved each checkpoint (stage
+# 5's five), each set's AUC and their mean computed as 'horizon train' validates its epochs (pool.py
+# ranks them by the rule of docs/results/campaign.md). Writes RUN/scores_*.json, with every frame's L_e
 # (--per-frame) for stage 9's paired bootstrap (docs/results/pool.py --incumbent). Score only a
 # run's own checkpoints under its RUN (plot_campaign.py reads epoch_*_ema.pt names as its epochs).
 #   docs/results/score_candidates.sh RUN CKPT...   e.g. twin_s5 runs/campaign/twin_s5/soup_5_8.pt

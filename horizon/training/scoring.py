@@ -46,7 +46,9 @@ def score_checkpoints(
         if not sets:
             raise ValueError(f"{path} records no validation sets; give --val")
         errors: dict[str, dict[str, list[float]]] = {}
-        by_set, mean_error = validate(model, sets, torch.device("cpu"), errors_out=errors)
+        by_set, mean_error = validate(
+            model, sets, torch.device("cpu"), errors_out=errors if per_frame else None
+        )
         row: dict[str, Any] = {
             "checkpoint": str(path),
             "score": float(np.mean(list(by_set.values()))) if by_set else float("nan"),
