@@ -93,3 +93,23 @@ def test_the_stage9_verdict_names_what_it_lacks(pool: ModuleType) -> None:
     assert "replaces it" in pool.stage9_verdict(pick, [pick, served], served.checkpoint)
     assert "not among the scored" in pool.stage9_verdict(pick, [pick], served.checkpoint)
     assert "--per-frame" in pool.stage9_verdict(pick, [pick, unscored], served.checkpoint)
+
+
+def test_the_stage9_pick_is_the_best_ranked_candidate_whose_lead_survives(
+    pool: ModuleType,
+) -> None:
+    incumbent = _errors(pool, {f"m{k}": [0.05] for k in range(6)})
+    better = _errors(pool, {f"m{k}": [0.02] for k in range(6)})
+    mixed = _errors(pool, {"m0": [0.0], "m1": [0.2], **{f"m{k}": [0.05] for k in range(2, 6)}})
+    sets = dict.fromkeys((*pool.REAL, pool.SYNTHETIC), 0.6)
+    served = pool.Candidate("s/epochs/epoch_005_ema.pt", sets, incumbent)
+    # ranked first but its lead does not survive the draws; the second one's does
+    first = pool.Candidate("r/epochs/epoch_001_ema.pt", sets, mixed)
+    second = pool.Candidate("r/soup_4_6.pt", sets, better)
+    winner, bounds = pool.stage9_pick([first, second], served, draws=200)
+    assert winner is second
+    assert [c for c, _ in bounds] == [first, second]
+    assert bounds[0][1] < 0 < bounds[1][1]
+    assert pool.stage9_pick([first], served, draws=200)[0] is None
+    with pytest.raises(ValueError, match="without --per-frame"):
+        pool.stage9_pick([pool.Candidate("r/soup_4_6.pt", sets)], served, draws=10)

@@ -139,6 +139,22 @@ def stage9_verdict(pick: Candidate, scored: list[Candidate], incumbent: str) -> 
     )
 
 
+def stage9_pick(
+    ranked: list[Candidate], served: Candidate, draws: int = 2000
+) -> tuple[Candidate | None, list[tuple[Candidate, float]]]:
+    """The stage-9 rule: the best-ranked of ``ranked`` whose paired lead over ``served`` has its
+    5th percentile above zero (None: the served file stays), and every candidate's bound."""
+    if served.errors is None:
+        raise ValueError(f"{served.checkpoint}: scored without --per-frame")
+    bounds = []
+    for c in ranked:
+        if c.errors is None:
+            raise ValueError(f"{c.checkpoint}: scored without --per-frame")
+        bounds.append((c, paired_lower_bound(c.errors, served.errors, draws=draws)))
+    winner = next((c for c, bound in bounds if bound > 0), None)
+    return winner, bounds
+
+
 def table(candidates: list[Candidate]) -> str:
     head = [
         "checkpoint",
@@ -164,6 +180,11 @@ def main() -> None:
     parser.add_argument(
         "--incumbent", help="the served checkpoint: print the pick's paired lead over it (stage 9)"
     )
+    parser.add_argument(
+        "--runs",
+        nargs="+",
+        help="stage 9: only these runs' files are candidates, each judged against --incumbent",
+    )
     args = parser.parse_args()
     files = sorted(TRAINING.glob(f"campaign_{args.model}_s[5-9]*_scores.json")) + args.extra
     everything = load(files)
@@ -171,6 +192,23 @@ def main() -> None:
     stage1 = load([TRAINING / "campaign_stage1_scores.json"])
     baseline = [c for c in stage1 if c.checkpoint == STAGE1[args.model]]
     pool = rank([c for c in everything if c.averaged])
+    if args.runs:
+        if not args.incumbent:
+            parser.error("--runs needs --incumbent")
+        prefixes = tuple(f"runs/campaign/{run}/" for run in args.runs)
+        pool = [c for c in pool if c.checkpoint.startswith(prefixes)]
+        print(table(pool))
+        served = next((c for c in everything if c.checkpoint == args.incumbent), None)
+        if served is None:
+            parser.error(f"{args.incumbent} is not among the scored checkpoints")
+        winner, bounds = stage9_pick(pool, served)
+        print(
+            f"\nstage 9, against {served.checkpoint} (worst real set {100 * served.worst:.2f} %):"
+        )
+        for c, bound in bounds:
+            print(f"  {c.checkpoint}: 5th percentile of the paired lead {100 * bound:+.2f} points")
+        print(f"-> {winner.checkpoint} replaces it" if winner else "-> the served file stays")
+        return
     print(table(pool))
     if pool:
         best = pool[0]
