@@ -432,3 +432,25 @@ def test_a_resume_drops_the_log_rows_logged_after_the_checkpoint(
     assert [int(r["global_step"]) for r in steps] == [1, 2, 3, 4, 5, 6]
     assert all(r["loss"] != "123" for r in steps)
     assert "2 log rows past the checkpoint dropped" in (out / "train.log").read_text()
+
+
+def test_state_resets_change_training_and_resume_exactly(tiny: Path, tmp_path: Path) -> None:
+    """``--state-reset``'s draws come from (seed, step): a run stopped and resumed ends with the
+    weights of a straight one, and both differ from a run without resets."""
+    resets = ("--state-reset", "0.5")
+    straight, stepped, plain = tmp_path / "straight", tmp_path / "stepped", tmp_path / "plain"
+    assert training.main(_argv(tiny, straight, *resets)) == 0
+    assert training.main(_argv(tiny, stepped, *resets, "--max-steps", "2")) == 0
+    assert training.main(_argv(tiny, stepped, *resets, "--resume")) == 0
+    assert training.main(_argv(tiny, plain)) == 0
+    _assert_same(_weights(straight / "last.pt"), _weights(stepped / "last.pt"))
+    a, b = _weights(straight / "last.pt"), _weights(plain / "last.pt")
+    assert any(not torch.equal(a[k], b[k]) for k in a)
+    with pytest.raises(training.TrainingError, match="other settings"):
+        training.main(_argv(tiny, stepped, "--state-reset", "0.25", "--resume"))
+    with pytest.raises(training.TrainingError, match="probability"):
+        training.main(_argv(tiny, tmp_path / "bad", "--state-reset", "1.0"))
+    single = _argv(tiny, tmp_path / "single", *resets)
+    single[single.index("--preset") + 1] = "single_resnet18"
+    with pytest.raises(training.TrainingError, match="needs a ConvLSTM"):
+        training.main(single)

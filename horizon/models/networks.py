@@ -123,13 +123,19 @@ class HorizonNet(nn.Module):
         return efficientnet.normalize(frames)
 
     def forward(
-        self, frames: torch.Tensor, state: State | None = None
+        self,
+        frames: torch.Tensor,
+        state: State | None = None,
+        reset: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor, State]:
         """Run a batch of sequences.
 
         Args:
             frames: (B, S, 3, H, W) float RGB in [0, 255].
             state: the state after the previous frames, or ``None`` to start from zeros.
+            reset: optional (B, S) bool: where true, that sequence's state is zeroed before that
+                frame, as if its stream started there (training's ``--state-reset``). ConvLSTM
+                networks only; memoryless networks ignore it.
 
         Returns:
             ``(offset (B, S), slope (B, S), state)``.
@@ -142,6 +148,10 @@ class HorizonNet(nn.Module):
                 f"frames must be (B, S, 3, H, W) RGB in [0, 255], got shape {tuple(frames.shape)}"
             )
         b, s, _, height, width = frames.shape
+        if reset is not None and tuple(reset.shape) != (b, s):
+            raise ModelError(f"reset must be (B, S) = {(b, s)}, got {tuple(reset.shape)}")
+        if reset is not None and self.tcn is not None:
+            raise ModelError("reset is not supported for TCN networks")
         if state is None:
             state = self.initial_state(int(b), int(height), int(width), frames.device, frames.dtype)
         x = self.normalize(frames.reshape(b * s, 3, height, width))
@@ -150,6 +160,9 @@ class HorizonNet(nn.Module):
         if self.lstm is not None:
             pooled_steps = []
             for t in range(s):
+                if reset is not None:
+                    keep = (~reset[:, t]).to(features.dtype).view(b, 1, 1, 1)
+                    state = tuple(tensor * keep for tensor in state)
                 y, state = self.lstm.step(features[:, t], state)
                 pooled_steps.append(y.mean(dim=(2, 3)))
             pooled = torch.stack(pooled_steps, dim=1)

@@ -36,6 +36,7 @@ RESUME_KEYS = (
     "channels_last",
     "optimizer",
     "ema",
+    "state_reset",
 )
 # Of those, these may be switched on at a resume of a run saved without them (then stay fixed).
 ADDABLE_KEYS = ("ema",)

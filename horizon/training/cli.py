@@ -110,6 +110,15 @@ def build_parser() -> argparse.ArgumentParser:
         "ends as OUT/ema.pt (and epochs/epoch_NNN_ema.pt with --keep-epochs); validation and "
         "best.pt stay on the trained weights; 0 = off",
     )
+    parser.add_argument(
+        "--state-reset",
+        type=float,
+        default=0.0,
+        metavar="P",
+        help="ConvLSTM networks: zero each clip's state before each frame with probability P "
+        "(drawn from the seed and step, so a resume draws the same), training the network to "
+        "estimate from any frame rather than lean on its state; 0 = off",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     return parser
 

@@ -146,6 +146,12 @@ class Trainer:
             self.optimizer = torch.optim.AdamW(
                 trainable, lr=self.schedule(0), weight_decay=args.weight_decay
             )
+        if not 0.0 <= args.state_reset < 1.0:
+            raise TrainingError(f"--state-reset {args.state_reset:g}: a probability in [0, 1)")
+        if args.state_reset and not (config.kind == "temporal" and config.stateful):
+            raise TrainingError(
+                f"--state-reset needs a ConvLSTM network with state; {args.preset} has none"
+            )
         self.train_mean = TrainingMean.from_folders([parse_spec(s).path for s in args.data])
         self.ema: WeightAverage | None = None
         if args.ema and not 0.0 < args.ema < 1.0:
@@ -369,7 +375,7 @@ class Trainer:
         for group in self.optimizer.param_groups:
             group["lr"] = lr
         fractional_epoch = self.epoch + self.step_in_epoch / self.steps_per_epoch
-        offset, slope, _ = self.model(frames)
+        offset, slope, _ = self.model(frames, reset=self._resets(frames))
         loss = self.loss(offset, slope, true_offset, true_slope, fractional_epoch)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()  # type: ignore[no-untyped-call]
@@ -379,6 +385,15 @@ class Trainer:
         if self.ema is not None:
             self.ema.update(self.model)
         return float(loss.detach()), self.loss.weight(fractional_epoch), lr
+
+    def _resets(self, frames: torch.Tensor) -> torch.Tensor | None:
+        """``--state-reset``'s (B, S) mask for this step, drawn from (seed, global step) only."""
+        if not self.args.state_reset:
+            return None
+        generator = torch.Generator().manual_seed(self.args.seed * 1_000_003 + self.global_step)
+        draw = torch.rand(frames.shape[:2], generator=generator)
+        mask: torch.Tensor = draw < float(self.args.state_reset)
+        return mask.to(frames.device)
 
     def _end_epoch(
         self, losses: list[float], data_s: float, compute_s: float, wall_s: float

@@ -192,3 +192,25 @@ def test_forward_rejects_wrong_input_shape() -> None:
     model = small_model("single_effnet")
     with pytest.raises(ModelError, match=r"\(B, S, 3, H, W\)"):
         model(torch.zeros(1, 3, 64, 128))
+
+
+@pytest.mark.parametrize("name", [n for n, c in PRESETS.items() if c.kind == "temporal"])
+def test_a_reset_restarts_that_sequence_only(name: str) -> None:
+    """Where ``reset`` is set, that sequence's outputs from there on are those of a stream that
+    starts at that frame; the other sequence and the frames before are unchanged."""
+    model = small_model(name)
+    x = frames(2, 5)
+    reset = torch.zeros(2, 5, dtype=torch.bool)
+    reset[0, 2] = True
+    with torch.no_grad():
+        plain, _, _ = model(x)
+        offset, slope, _ = model(x, reset=reset)
+        restarted, restarted_slope, _ = model(x[:1, 2:])
+    assert torch.allclose(offset[0, 2:], restarted[0], atol=1e-5, rtol=0)
+    assert torch.allclose(slope[0, 2:], restarted_slope[0], atol=1e-5, rtol=0)
+    assert torch.allclose(offset[0, :2], plain[0, :2], atol=1e-6, rtol=0)
+    assert torch.allclose(offset[1], plain[1], atol=1e-6, rtol=0)
+    if PRESETS[name].stateful:  # the reset changed something: the state mattered
+        assert not torch.allclose(offset[0, 2:], plain[0, 2:], atol=1e-5)
+    with pytest.raises(ModelError, match="reset must be"):
+        model(x, reset=reset[:, :4])
