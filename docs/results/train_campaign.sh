@@ -51,6 +51,10 @@ S7="$S6 --epochs 12"
 # the temporal model roll and drifts on the level camera (docs/results/campaign.md, stage 8).
 S8="$S7 --epochs 8 --clip-length 24 --batch-sequences 3 --clips-per-epoch 90"
 S6_PICK=runs/campaign/default_s6/epochs/epoch_005_ema.pt
+# Stage 9 (session 8): stage 8 exactly (same init, seed, clips) plus random state resets (each
+# frame's state zeroed with probability 0.05): past frame 16 the state erodes the roll the
+# temporal default recovered at its first frames (docs/results/campaign.md, stage 9).
+S9="$S8 --state-reset 0.05"
 stem="backbone._conv_stem backbone._bn0"
 blocks() { for i in $(seq 0 "$1"); do printf ' backbone._blocks.%d.' "$i"; done; }
 COMMON="--batch-sequences 2 --clip-length 8 --clips-per-epoch 160 \
@@ -77,6 +81,7 @@ case $run in
   *_s6) stage="--data $MIX5 --val $VAL5 --init-from $init $S6";;
   *_s7) stage="--data $MIX5 --val $VAL5 --init-from $init $S7";;
   default_s8) stage="--data $MIX5 --val $VAL5 --init-from $S6_PICK $S8";;
+  default_s9) stage="--data $MIX5 --val $VAL5 --init-from $S6_PICK $S9";;
   *) echo "unknown run $run" >&2; exit 2;;
 esac
 # shellcheck disable=SC2086
