@@ -45,19 +45,20 @@ FIGURES = {
 
 
 # a stage's runs, by their folder names under runs/campaign/ (stage 4's end in _s4, stage 5's in
-# _s5 or _s5b; stages 6-8's in _s6, _s7, _s8: drawn with stage 5, the same validation sets)
+# _s5 or _s5b; stages 6-9's in _s6 .. _s9: drawn with stage 5, the same validation sets)
 def stage_of(run: str) -> str:
-    for suffix in ("_s5", "_s5b", "_s6", "_s7", "_s8"):
+    for suffix in ("_s5", "_s5b", "_s6", "_s7", "_s8", "_s9"):
         if run.endswith(suffix):
             return "s5"
     return "s4" if run.endswith("_s4") else "s3"
 
 
-# B x S by stage (train_campaign.sh): 8 clips of 8 from stage 5b, 3 of 24 in stage 8, else 2 of 8
-STEP_FRAMES = {"_s5b": 64, "_s6": 64, "_s7": 64, "_s8": 72}
-# Runs that continue another run's pick: the frames that pick had seen (default_s8 fine-tunes
-# default_s6's EMA at epoch 5, 150 steps of 64 frames).
-INIT_FRAMES = {"default_s8": 150 * 64}
+# B x S by stage (train_campaign.sh): 8 clips of 8 from stage 5b, 3 of 24 in stages 8-9 (the
+# twin's stage-9 run twin_s6 has stage 6's 8 of 8), else 2 of 8
+STEP_FRAMES = {"_s5b": 64, "_s6": 64, "_s7": 64, "_s8": 72, "_s9": 72}
+# Runs that continue another run's pick: the frames that pick had seen (default_s8 and
+# default_s9 fine-tune default_s6's EMA at epoch 5, 150 steps of 64 frames).
+INIT_FRAMES = {"default_s8": 150 * 64, "default_s9": 150 * 64}
 
 
 def frames_per_step(run: str) -> int:
@@ -83,6 +84,7 @@ STAGE1_ROWS = {
     "twin_s5b": "single",
     "default_s6": "model",
     "default_s7": "model",
+    "twin_s6": "single",
 }
 
 
