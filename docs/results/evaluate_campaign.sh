@@ -6,6 +6,7 @@
 # docs/results/README.md (summary.py: its tables take the compared rows from the metrics files).
 # ~20 min on 2 cores.
 #   MODEL=... SINGLE=... NAME=... SINGLE_NAME=... [PREV_LABEL=stage-6 PREV=... PREV_TWIN=...] \
+#     [PREV_TWIN_LABEL=...: the previous twin's stage when it differs from the default's] \
 #     THREADS=2 docs/results/evaluate_campaign.sh
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -23,7 +24,7 @@ K=data_cache/kitti/original O=data_cache/odometry/original OP=data_cache/odometr
 MEAN="data_cache/synth_train $K/2011_09_26_drive_0009 $O/odometry_06_image_0 data_cache/yud/train"
 COMPARE=("stage-1 default=$STAGE1" "stage-1 twin=$STAGE1_TWIN" "$PREV_LABEL default=$PREV")
 # PREV_TWIN= (empty) when the served twin did not change
-[ -n "$PREV_TWIN" ] && COMPARE+=("$PREV_LABEL twin=$PREV_TWIN")
+[ -n "$PREV_TWIN" ] && COMPARE+=("${PREV_TWIN_LABEL:-$PREV_LABEL} twin=$PREV_TWIN")
 EVAL=(.venv/bin/horizon evaluate --model "$MODEL" --single "$SINGLE" --name "$NAME"
       --single-name "$SINGLE_NAME" --compare "${COMPARE[@]}"
       --train-mean-from $MEAN
