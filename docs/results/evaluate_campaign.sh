@@ -1,30 +1,31 @@
 #!/bin/bash
-# Evaluates the checkpoints the selection rule of docs/results/campaign.md picked (the stage-7
-# default and the stage-6 twin since session 7) beside the stage-1 default and twin and the
-# previously served default (PREV, stage 6's; PREV_TWIN too where the twin changed), against
+# Evaluates the checkpoints the selection rules of docs/results/campaign.md picked (the stage-8
+# default and the stage-9 twin since session 8) beside the stage-1 default and twin and the
+# previously served default (PREV, stage 7's; PREV_TWIN, stage 6's, where the twin changed), against
 # the baselines on the validation and report-only sets, then writes
 # docs/results/README.md (summary.py: its tables take the compared rows from the metrics files).
 # ~20 min on 2 cores.
-#   MODEL=... SINGLE=... NAME=... SINGLE_NAME=... [PREV_LABEL=stage-6 PREV=... PREV_TWIN=...] \
-#     [PREV_TWIN_LABEL=...: the previous twin's stage when it differs from the default's] \
+#   MODEL=... SINGLE=... NAME=... SINGLE_NAME=... [PREV_LABEL=stage-7 PREV=...] \
+#     [PREV_TWIN_LABEL=stage-6 PREV_TWIN=... (PREV_TWIN= leaves the previous twin out)] \
 #     THREADS=2 docs/results/evaluate_campaign.sh
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 MODEL=${MODEL:-models/default.onnx}
 SINGLE=${SINGLE:-models/single.onnx}
-NAME=${NAME:-tchl_effnet s7}
-SINGLE_NAME=${SINGLE_NAME:-single_effnet s6}
+NAME=${NAME:-tchl_effnet s8}
+SINGLE_NAME=${SINGLE_NAME:-single_effnet s9}
 STAGE1=${STAGE1:-models/campaign/stage1_default.onnx}
 STAGE1_TWIN=${STAGE1_TWIN:-models/campaign/stage1_single.onnx}
-PREV_LABEL=${PREV_LABEL:-stage-6}
-PREV=${PREV:-models/campaign/stage6_default.onnx}
-PREV_TWIN=${PREV_TWIN:-}
+PREV_LABEL=${PREV_LABEL:-stage-7}
+PREV=${PREV:-models/campaign/stage7_default.onnx}
+PREV_TWIN_LABEL=${PREV_TWIN_LABEL:-stage-6}
+PREV_TWIN=${PREV_TWIN-models/campaign/stage6_single.onnx}
 K=data_cache/kitti/original O=data_cache/odometry/original OP=data_cache/odometry/paper
 # the training mean of stage 5's training data (drive 0009, sequence 06, York Urban, synthetic)
 MEAN="data_cache/synth_train $K/2011_09_26_drive_0009 $O/odometry_06_image_0 data_cache/yud/train"
 COMPARE=("stage-1 default=$STAGE1" "stage-1 twin=$STAGE1_TWIN" "$PREV_LABEL default=$PREV")
 # PREV_TWIN= (empty) when the served twin did not change
-[ -n "$PREV_TWIN" ] && COMPARE+=("${PREV_TWIN_LABEL:-$PREV_LABEL} twin=$PREV_TWIN")
+[ -n "$PREV_TWIN" ] && COMPARE+=("$PREV_TWIN_LABEL twin=$PREV_TWIN")
 EVAL=(.venv/bin/horizon evaluate --model "$MODEL" --single "$SINGLE" --name "$NAME"
       --single-name "$SINGLE_NAME" --compare "${COMPARE[@]}"
       --train-mean-from $MEAN
