@@ -131,8 +131,8 @@ def stage9_verdict(pick: Candidate, scored: list[Candidate], incumbent: str) -> 
         return f"stage 9: {incumbent} is not among the scored checkpoints"
     if not (served.errors and pick.errors):
         return "stage 9 needs both scored with `horizon validate --per-frame`"
-    bound = paired_lower_bound(pick.errors, served.errors)
-    verdict = "replaces it" if bound > 0 else "does not replace it"
+    winner, ((_, bound),) = stage9_pick([pick], served)
+    verdict = "replaces it" if winner else "does not replace it"
     return (
         f"paired lead over {incumbent}, 5th percentile: {100 * bound:+.2f} points -> the pick "
         f"{verdict} (stage 9)"
