@@ -214,6 +214,64 @@ def test_init_from_starts_a_second_stage_from_the_weights_with_a_fresh_schedule(
         training.main(wider)
 
 
+def _tiny_model(preset: str, **extra: object) -> torch.nn.Module:
+    from horizon.models import create_model
+
+    options = dict(option.split("=") for option in TINY_MODEL)
+    sizes = {k: int(v) for k, v in options.items() if k != "init"}
+    return create_model(preset, init="random", **{**sizes, **extra})
+
+
+def test_a_twin_starts_its_naive_residual_network_exactly_and_the_proposed_one_with_its_weights() -> (
+    None
+):
+    from horizon.training.model_setup import init_from_other_preset
+
+    torch.manual_seed(0)
+    twin = _tiny_model("single_resnet18").eval()
+    frames = torch.rand(2, 5, 3, 32, 64) * 255
+    with torch.no_grad():
+        expected = twin(frames)[:2]
+        naive = _tiny_model("naive_resnet18").eval()
+        fresh = init_from_other_preset(twin, naive)
+        assert fresh and all(key.startswith("lstm.") for key in fresh)
+        # W = 0 in Y = W*H + X: the state cannot reach the output yet, on any frame
+        for got, want in zip(naive(frames)[:2], expected, strict=True):
+            torch.testing.assert_close(got, want, rtol=0, atol=1e-6)
+        proposed = _tiny_model("tchl_resnet18").eval()
+        init_from_other_preset(twin, proposed)
+        for key, value in twin.state_dict().items():
+            assert torch.equal(proposed.state_dict()[key], value), key
+        assert all(not cell.out_proj.weight.any() for cell in proposed.lstm.cells)
+        # Y = tanh(X) for the proposed cell: the same weights, not the same output
+        assert not torch.allclose(proposed(frames)[0], expected[0], rtol=1e-2, atol=0)
+
+    with pytest.raises(training.TrainingError, match="head_hidden=32"):
+        init_from_other_preset(twin, _tiny_model("tchl_resnet18", head_hidden=32))
+    with pytest.raises(training.TrainingError, match="do not fit"):
+        init_from_other_preset(naive, _tiny_model("single_resnet18"))
+
+
+def test_init_from_a_twin_trains_its_temporal_network(tiny: Path, tmp_path: Path) -> None:
+    first = tmp_path / "twin"
+    twin_argv = _argv(tiny, first, "--max-steps", "2")
+    twin_argv[twin_argv.index("--preset") + 1] = "single_resnet18"
+    assert training.main(twin_argv) == 0
+    second = tmp_path / "temporal"
+    argv = _argv(tiny, second, "--init-from", str(first / "last.pt"), "--max-steps", "1")
+    argv[argv.index("--preset") + 1] = "naive_resnet18"
+    argv.remove("--quiet")
+    assert training.main([*argv, "--lr", "1e-12", "--optimizer", "adamw"]) == 0
+    model, extra = load_checkpoint(second / "last.pt")
+    assert model.config.name == "naive_resnet18" and model.lstm is not None
+    assert extra["args"]["init_from"] == str(first / "last.pt")
+    twin = _weights(first / "last.pt")
+    after = model.state_dict()
+    for key in (k for k in twin if "running_" not in k and "num_batches" not in k):
+        torch.testing.assert_close(after[key], twin[key], rtol=0, atol=1e-6, msg=key)
+    assert "fresh: lstm.cells.0.gates.weight" in (second / "train.log").read_text()
+
+
 def test_the_budget_shortens_the_plan_only_when_the_rest_would_not_fit() -> None:
     # 3 epochs done in 300 s (100 s each), 10 planned, 600 s budget: 3 more fit, so 6 in all.
     assert training.epochs_that_fit(300.0, 3, 10, 600.0) == 6

@@ -55,6 +55,11 @@ S6_PICK=runs/campaign/default_s6/epochs/epoch_005_ema.pt
 # frame's state zeroed with probability 0.05): past frame 16 the state erodes the roll the
 # temporal default recovered at its first frames (docs/results/campaign.md, stage 9).
 S9="$S8 --state-reset 0.05"
+# Stage 10 (session 9): stage 9's settings for a naive-residual temporal network (Y = W*H + X)
+# started from the shipped twin, W at zero: it starts as the twin exactly, so the state can only
+# add to the twin's accuracy (docs/results/campaign.md, stage 10).
+TWIN_S9_PICK=runs/campaign/twin_s6/epochs/epoch_006_ema.pt
+S10="$S9"
 stem="backbone._conv_stem backbone._bn0"
 blocks() { for i in $(seq 0 "$1"); do printf ' backbone._blocks.%d.' "$i"; done; }
 COMMON="--batch-sequences 2 --clip-length 8 --clips-per-epoch 160 \
@@ -64,6 +69,7 @@ COMMON="--batch-sequences 2 --clip-length 8 --clips-per-epoch 160 \
 run=$1; shift
 # the model: default = tchl_effnet, twin = single_effnet; stem + blocks 0-2 frozen unless _b
 case $run in
+  default_s10) preset=naive_effnet init=$TWIN_S9_PICK;;
   default*) preset=tchl_effnet init=runs/stage1/default.pt;;
   twin*) preset=single_effnet init=runs/stage1/single.pt;;
   *) echo "unknown run $run" >&2; exit 2;;
@@ -82,6 +88,7 @@ case $run in
   *_s7) stage="--data $MIX5 --val $VAL5 --init-from $init $S7";;
   default_s8) stage="--data $MIX5 --val $VAL5 --init-from $S6_PICK $S8";;
   default_s9) stage="--data $MIX5 --val $VAL5 --init-from $S6_PICK $S9";;
+  default_s10) stage="--data $MIX5 --val $VAL5 --init-from $init $S10";;
   *) echo "unknown run $run" >&2; exit 2;;
 esac
 # shellcheck disable=SC2086

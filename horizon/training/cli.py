@@ -32,8 +32,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--init-from",
         metavar="CKPT",
-        help="start from this checkpoint's weights (same preset) with a fresh optimizer, "
-        "learning-rate schedule and loss blend: a second training stage",
+        help="start from this checkpoint's weights with a fresh optimizer, learning-rate "
+        "schedule and loss blend: a second training stage; a memoryless twin's checkpoint starts "
+        "a temporal preset with the same trunk (its ConvLSTMs fresh, output projections at zero)",
     )
     parser.add_argument("--batch-sequences", type=int, default=4, help="clips per batch (B)")
     parser.add_argument("--clip-length", type=int, default=8, help="frames per clip (S)")

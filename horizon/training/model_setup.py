@@ -62,3 +62,56 @@ def freeze_parameters(model: HorizonNet, prefixes: Sequence[str]) -> int:
     if prefixes and not count:
         raise TrainingError(f"--freeze-prefix {list(prefixes)} matches no parameter name")
     return count
+
+
+# Config fields a checkpoint of another preset must share to start a network (--init-from): the
+# trunk, the reduction and the head, and what the data pipeline feeds them.
+SHARED_FIELDS = ("backbone", "input_width", "input_height", "fit", "reduce_channels", "head_hidden")
+
+
+def init_from_other_preset(source: HorizonNet, target: HorizonNet) -> list[str]:
+    """Copy ``source``'s weights into a network of another preset that holds all of them.
+
+    Every ``source`` tensor must land in ``target`` under the same name and shape (a memoryless
+    twin into its temporal network: trunk, reduction and head); the rest of ``target`` (its
+    ConvLSTMs) keeps its fresh initialisation, except that a fresh cell's output projection starts
+    at zero, so the new part starts as close to a pass-through as its cell allows (exactly one
+    for the naive residual ``Y = W*H + X``; ``tanh(X)`` for the proposed ``Y = tanh(Ŷ + X)``).
+
+    Returns:
+        The names of the fresh tensors.
+
+    Raises:
+        TrainingError: when the configs differ in a shared field or a weight has no place.
+    """
+    differs = [
+        f"{field}={getattr(target.config, field)!r} (checkpoint: {getattr(source.config, field)!r})"
+        for field in SHARED_FIELDS
+        if getattr(target.config, field) != getattr(source.config, field)
+    ]
+    if differs:
+        raise TrainingError(
+            f"--init-from holds preset {source.config.name!r}, which does not share the trunk of "
+            f"--preset {target.config.name!r}: {', '.join(differs)}"
+        )
+    weights = source.state_dict()
+    places = target.state_dict()
+    homeless = [
+        key
+        for key, value in weights.items()
+        if key not in places or tuple(places[key].shape) != tuple(value.shape)
+    ]
+    if homeless:
+        raise TrainingError(
+            f"--init-from holds preset {source.config.name!r}, whose weights do not fit --preset "
+            f"{target.config.name!r}: {', '.join(homeless[:4])}"
+            + (f" and {len(homeless) - 4} more" if len(homeless) > 4 else "")
+        )
+    target.load_state_dict(weights, strict=False)
+    fresh = [key for key in places if key not in weights]
+    if target.lstm is not None:
+        with torch.no_grad():
+            for index, cell in enumerate(target.lstm.cells):
+                if cell.out_proj is not None and f"lstm.cells.{index}.out_proj.weight" in fresh:
+                    cell.out_proj.weight.zero_()
+    return fresh

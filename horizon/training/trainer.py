@@ -35,6 +35,7 @@ from horizon.training.ema import WeightAverage
 from horizon.training.errors import TrainingError
 from horizon.training.model_setup import (
     freeze_parameters,
+    init_from_other_preset,
     parse_model_options,
     set_batchnorm_mode,
 )
@@ -87,9 +88,13 @@ class Trainer:
             extra = {}
             self.model, _ = load_checkpoint(Path(args.init_from), map_location="cpu")
             if self.model.config.name != args.preset:
-                raise TrainingError(
-                    f"--init-from {args.init_from} holds preset {self.model.config.name!r}, "
-                    f"not --preset {args.preset!r}"
+                source = self.model
+                self.model = create_model(args.preset, **{**overrides, "init": "random"})
+                self.model.config = self.model.config.replace(init=source.config.init)
+                fresh = init_from_other_preset(source, self.model)
+                self.log(
+                    f"preset {source.config.name} weights from {args.init_from}; fresh: "
+                    f"{', '.join(fresh) or 'none'} (output projections at zero)"
                 )
             differs = [
                 f"{key}={value!r} (checkpoint: {getattr(self.model.config, key, None)!r})"
