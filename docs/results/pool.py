@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -186,7 +187,9 @@ def main() -> None:
         help="stage 9: only these runs' files are candidates, each judged against --incumbent",
     )
     args = parser.parse_args()
-    files = sorted(TRAINING.glob(f"campaign_{args.model}_s[5-9]*_scores.json")) + args.extra
+    # stages 5 on (the stage-5 validation sets): _s5, _s5b, _s6 .. _s10 ...
+    stage5_on = re.compile(rf"campaign_{args.model}_s([5-9]|\d\d)\D*_scores\.json")
+    files = sorted(p for p in TRAINING.iterdir() if stage5_on.fullmatch(p.name)) + args.extra
     everything = load(files)
     # the stage-1 file's scores on the same sets (`horizon validate`, session 6)
     stage1 = load([TRAINING / "campaign_stage1_scores.json"])

@@ -3,11 +3,12 @@
 Reads ``runs/campaign/<run>/epochs.csv`` (written by ``horizon train``), copies each into
 ``docs/results/training/campaign_<run>_epochs.csv`` and draws the stage's figure
 (``campaign_learning_curve.png`` for stage 3, ``campaign_s4_learning_curve.png`` for stage 4,
-``campaign_s5_learning_curve.png`` for stages 5-8, which share their sets): one panel per
+``campaign_s5_learning_curve.png`` for stages 5-10, which share their sets): one panel per
 validation set plus the selection score (their mean), a line per run (dashed: its ``--ema``
 files, scored by ``horizon validate`` into ``runs/campaign/<run>/scores_*.json``, copied beside
 the CSVs), frames seen (optimiser steps x frames per step) on the x axis and the CPU-hours of
-each point in the legend.
+each point in the legend. Stage 5's also gets ``campaign_s5_worst_set.png``: the worst real
+validation set of each run's scored ``--ema`` files, the number its selection rules read.
 
     .venv/bin/python docs/results/training/plot_campaign.py [--stage s3|s4|s5] [RUN ...]
 """
@@ -19,6 +20,7 @@ import json
 import shutil
 import sys
 from pathlib import Path
+from typing import Any
 
 HERE = Path(__file__).resolve().parent
 RUNS = HERE.parents[2] / "runs" / "campaign"
@@ -45,20 +47,21 @@ FIGURES = {
 
 
 # a stage's runs, by their folder names under runs/campaign/ (stage 4's end in _s4, stage 5's in
-# _s5 or _s5b; stages 6-9's in _s6 .. _s9: drawn with stage 5, the same validation sets)
+# _s5 or _s5b; stages 6-10's in _s6 .. _s10: drawn with stage 5, the same validation sets)
 def stage_of(run: str) -> str:
-    for suffix in ("_s5", "_s5b", "_s6", "_s7", "_s8", "_s9"):
+    for suffix in ("_s5", "_s5b", "_s6", "_s7", "_s8", "_s9", "_s10"):
         if run.endswith(suffix):
             return "s5"
     return "s4" if run.endswith("_s4") else "s3"
 
 
-# B x S by stage (train_campaign.sh): 8 clips of 8 from stage 5b, 3 of 24 in stages 8-9 (the
+# B x S by stage (train_campaign.sh): 8 clips of 8 from stage 5b, 3 of 24 in stages 8-10 (the
 # twin's stage-9 run twin_s6 has stage 6's 8 of 8), else 2 of 8
-STEP_FRAMES = {"_s5b": 64, "_s6": 64, "_s7": 64, "_s8": 72, "_s9": 72}
+STEP_FRAMES = {"_s5b": 64, "_s6": 64, "_s7": 64, "_s8": 72, "_s9": 72, "_s10": 72}
 # Runs that continue another run's pick: the frames that pick had seen (default_s8 and
-# default_s9 fine-tune default_s6's EMA at epoch 5, 150 steps of 64 frames).
-INIT_FRAMES = {"default_s8": 150 * 64, "default_s9": 150 * 64}
+# default_s9 fine-tune default_s6's EMA at epoch 5, 150 steps of 64 frames; default_s10 starts
+# from twin_s6's EMA at epoch 6, 180 steps of 64).
+INIT_FRAMES = {"default_s8": 150 * 64, "default_s9": 150 * 64, "default_s10": 180 * 64}
 
 
 def frames_per_step(run: str) -> int:
@@ -148,6 +151,35 @@ def read_ema(name: str, stage: str, rows: list[dict[str, float]]) -> list[dict[s
     return [points[e] for e in sorted(points)]
 
 
+# the real validation sets of stage 5 on; the rule from stage 6 scores a file by its worst
+REAL_S5 = [panel for key, panel in SETS["s5"] if key != SYNTH_VAL[0]]
+
+
+def worst_set_figure(
+    plt: Any, runs: dict[str, list[dict[str, float]]], emas: dict[str, list[dict[str, float]]]
+) -> None:
+    """``campaign_s5_worst_set.png``: what the stage-6 and stage-9 rules read, one line per run
+    with scored ``--ema`` files, the worst real validation set against training frames seen."""
+    fig, ax = plt.subplots(figsize=(7.5, 4.2))
+    for name, points in emas.items():
+        kept = [r for r in points if all(panel in r for panel in REAL_S5)]
+        if not kept:
+            continue
+        worst = [100 * min(float(r[panel]) for panel in REAL_S5) for r in kept]
+        hours = float(runs[name][-1]["hours"])
+        style = "-" if name.startswith("default") else "--"
+        ax.plot([r["frames"] for r in kept], worst, style, marker="o", ms=3,
+                label=f"{name} ({hours:.1f} h)")  # fmt: skip
+    ax.set_title("EMA files: worst of the four real validation sets (solid: temporal)")
+    ax.set_xlabel("training frames seen (from the stage-1 weights)")
+    ax.set_ylabel("AUC (%)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    fig.savefig(HERE / "campaign_s5_worst_set.png", dpi=90)
+    plt.close(fig)
+
+
 def main(argv: list[str]) -> int:
     import matplotlib
 
@@ -200,6 +232,9 @@ def main(argv: list[str]) -> int:
     axes[0].legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(HERE / FIGURES[stage], dpi=90)
+    plt.close(fig)
+    if stage == "s5":
+        worst_set_figure(plt, runs, emas)
     for name, rows in runs.items():
         best = max(rows, key=lambda r: r["score"])
         print(
