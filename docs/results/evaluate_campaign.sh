@@ -1,25 +1,25 @@
 #!/bin/bash
-# Evaluates the checkpoints the selection rules of docs/results/campaign.md picked (the stage-8
-# default and the stage-9 twin since session 8) beside the stage-1 default and twin and the
-# previously served default (PREV, stage 7's; PREV_TWIN, stage 6's, where the twin changed), against
+# Evaluates the checkpoints the selection rules of docs/results/campaign.md picked (the stage-9
+# default since session 9, the stage-9 twin since session 8) beside the stage-1 default and twin and
+# the previously served default (PREV, stage 8's; PREV_TWIN, where the twin changed), against
 # the baselines on the validation and report-only sets, then writes
 # docs/results/README.md (summary.py: its tables take the compared rows from the metrics files).
 # ~20 min on 2 cores.
-#   MODEL=... SINGLE=... NAME=... SINGLE_NAME=... [PREV_LABEL=stage-7 PREV=...] \
-#     [PREV_TWIN_LABEL=stage-6 PREV_TWIN=... (PREV_TWIN= leaves the previous twin out)] \
+#   MODEL=... SINGLE=... NAME=... SINGLE_NAME=... [PREV_LABEL=stage-8 PREV=...] \
+#     [PREV_TWIN_LABEL=stage-6 PREV_TWIN=... (unset or empty: no previous twin)] \
 #     THREADS=2 docs/results/evaluate_campaign.sh
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 MODEL=${MODEL:-models/default.onnx}
 SINGLE=${SINGLE:-models/single.onnx}
-NAME=${NAME:-tchl_effnet s8}
+NAME=${NAME:-tchl_effnet s9}
 SINGLE_NAME=${SINGLE_NAME:-single_effnet s9}
 STAGE1=${STAGE1:-models/campaign/stage1_default.onnx}
 STAGE1_TWIN=${STAGE1_TWIN:-models/campaign/stage1_single.onnx}
-PREV_LABEL=${PREV_LABEL:-stage-7}
-PREV=${PREV:-models/campaign/stage7_default.onnx}
+PREV_LABEL=${PREV_LABEL:-stage-8}
+PREV=${PREV:-models/campaign/stage8_default.onnx}
 PREV_TWIN_LABEL=${PREV_TWIN_LABEL:-stage-6}
-PREV_TWIN=${PREV_TWIN-models/campaign/stage6_single.onnx}
+PREV_TWIN=${PREV_TWIN:-}
 K=data_cache/kitti/original O=data_cache/odometry/original OP=data_cache/odometry/paper
 # the training mean of stage 5's training data (drive 0009, sequence 06, York Urban, synthetic)
 MEAN="data_cache/synth_train $K/2011_09_26_drive_0009 $O/odometry_06_image_0 data_cache/yud/train"
