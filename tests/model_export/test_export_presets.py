@@ -1,5 +1,6 @@
-"""The real networks of horizon.models export with parity: the default preset's architecture at a
-small input (fast), and the full-size presets, the TCN and a real checkpoint (slow)."""
+"""The real networks of horizon.models export with parity: the default preset's architecture and
+its naive-residual variant at a small input (fast), and the full-size presets, the TCN and a real
+checkpoint (slow)."""
 
 from __future__ import annotations
 
@@ -28,8 +29,10 @@ def _parity(name: str, tmp_path: Path, steps: int = MIN_STEPS, **overrides: obje
     assert report.passed, report.format()
 
 
-def test_default_architecture_at_a_small_input(tmp_path: Path) -> None:
-    _parity("tchl_effnet", tmp_path, steps=16, input_width=128, input_height=64)
+# the default's cell and the naive residual one (stage 10 of docs/results/campaign.md)
+@pytest.mark.parametrize("name", ["tchl_effnet", "naive_effnet"])
+def test_temporal_effnet_architectures_at_a_small_input(name: str, tmp_path: Path) -> None:
+    _parity(name, tmp_path, steps=16, input_width=128, input_height=64)
 
 
 @pytest.mark.slow
