@@ -113,3 +113,19 @@ def test_the_stage9_pick_is_the_best_ranked_candidate_whose_lead_survives(
     assert pool.stage9_pick([first], served, draws=200)[0] is None
     with pytest.raises(ValueError, match="without --per-frame"):
         pool.stage9_pick([pool.Candidate("r/soup_4_6.pt", sets)], served, draws=10)
+
+
+def test_the_stage11_rule_reads_only_scores_on_the_wider_re_mounts(
+    pool: ModuleType, tmp_path: Path
+) -> None:
+    narrow = _row(pool, "x/epochs/epoch_001_ema.pt", [0.9, 0.9, 0.9, 0.9], 0.9)
+    pool.use_sets("stage11")
+    wide = _row(pool, "x/epochs/epoch_001_ema.pt", [0.8, 0.7, 0.8, 0.6], 0.8)
+    assert "data_cache/odometry04_remount12_paper" in wide["auc_by_set"]  # type: ignore[operator]
+    path = tmp_path / "scores.json"
+    path.write_text(json.dumps([wide, narrow]))  # the narrow score is the later one
+    (candidate,) = pool.load([path])
+    assert candidate.worst == 0.6  # the stage-11 sets' score, not the later narrow one
+    pool.use_sets("stage9")
+    (candidate,) = pool.load([path])
+    assert candidate.worst == 0.9

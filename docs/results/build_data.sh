@@ -30,6 +30,11 @@ $H rotate --src data_cache/odometry/paper/odometry_06_image_0 --out data_cache/o
     --mode remount --seed 6 --copies 6
 $H rotate --src data_cache/kitti/paper/2011_09_26_drive_0013 --out data_cache/kitti0013_remount_paper \
     --mode remount --seed 13 --copies 2
+# stage 11's wider validation re-mounts (docs/results/campaign.md): other seeds, more mounts
+$H rotate --src data_cache/kitti/paper/2011_09_26_drive_0013 --out data_cache/kitti0013_remount8_paper \
+    --mode remount --seed 113 --copies 8
+$H rotate --src data_cache/odometry/paper/odometry_04_image_2 \
+    --out data_cache/odometry04_remount12_paper --mode remount --seed 104 --copies 12
 # synthetic drives: training, validation (a few sequences) and test, disjoint seeds; textures from
 # the training drives only
 TEX="$S/yud/YorkUrbanDB $S/kitti_raw/2011_09_26/2011_09_26_drive_0009_sync/image_02/data"

@@ -23,20 +23,41 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 TRAINING = HERE / "training"
-REAL = (
-    "data_cache/kitti/paper/2011_09_26_drive_0013",
-    "data_cache/kitti0013_remount_paper",
-    "data_cache/odometry/paper/odometry_04_image_2",
-    "data_cache/odometry04_remount_paper",
-)
+# The real validation sets a rule reads: stages 5-10 re-mount 0013 twice and 04 six times; from
+# stage 11 (docs/results/campaign.md) 0013 eight times and 04 twelve, with other seeds.
+RULE_SETS = {
+    "stage9": (
+        "data_cache/kitti/paper/2011_09_26_drive_0013",
+        "data_cache/kitti0013_remount_paper",
+        "data_cache/odometry/paper/odometry_04_image_2",
+        "data_cache/odometry04_remount_paper",
+    ),
+    "stage11": (
+        "data_cache/kitti/paper/2011_09_26_drive_0013",
+        "data_cache/kitti0013_remount8_paper",
+        "data_cache/odometry/paper/odometry_04_image_2",
+        "data_cache/odometry04_remount12_paper",
+    ),
+}
+REAL = RULE_SETS["stage9"]
 SYNTHETIC = "data_cache/synth_val"
 SHORT = {
-    REAL[0]: "0013",
-    REAL[1]: "0013 re-m.",
-    REAL[2]: "04",
-    REAL[3]: "04 re-m.",
+    "data_cache/kitti/paper/2011_09_26_drive_0013": "0013",
+    "data_cache/kitti0013_remount_paper": "0013 re-m.",
+    "data_cache/kitti0013_remount8_paper": "0013 re-m. x8",
+    "data_cache/odometry/paper/odometry_04_image_2": "04",
+    "data_cache/odometry04_remount_paper": "04 re-m.",
+    "data_cache/odometry04_remount12_paper": "04 re-m. x12",
     SYNTHETIC: "synth",
 }
+
+
+def use_sets(rule: str) -> None:
+    """Judge by ``rule``'s real validation sets (a key of :data:`RULE_SETS`) from now on."""
+    global REAL
+    REAL = RULE_SETS[rule]
+
+
 TIE = 0.001  # 0.1 point of AUC
 STAGE1 = {"default": "runs/stage1/default.pt", "twin": "runs/stage1/single.pt"}
 
@@ -182,11 +203,19 @@ def main() -> None:
         "--incumbent", help="the served checkpoint: print the pick's paired lead over it (stage 9)"
     )
     parser.add_argument(
+        "--sets",
+        choices=sorted(RULE_SETS),
+        default="stage9",
+        help="the rule's real validation sets (stage11: the wider re-mounts; score the candidates "
+        "and the incumbent on them first)",
+    )
+    parser.add_argument(
         "--runs",
         nargs="+",
         help="stage 9: only these runs' files are candidates, each judged against --incumbent",
     )
     args = parser.parse_args()
+    use_sets(args.sets)
     # stages 5 on (the stage-5 validation sets): _s5, _s5b, _s6 .. _s10 ...
     stage5_on = re.compile(rf"campaign_{args.model}_s([5-9]|\d\d)\D*_scores\.json")
     files = sorted(p for p in TRAINING.iterdir() if stage5_on.fullmatch(p.name)) + args.extra

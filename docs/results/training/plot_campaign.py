@@ -142,6 +142,8 @@ def read_ema(name: str, stage: str, rows: list[dict[str, float]]) -> list[dict[s
         checkpoint = Path(item["checkpoint"]).name
         if not (checkpoint.startswith("epoch_") and checkpoint.endswith("_ema.pt")):
             continue
+        if not all(key in item["auc_by_set"] for key in short):
+            continue  # scored on other sets (stage 11's wider re-mounts): not this figure's
         epoch = int(checkpoint.split("_")[1])
         points[epoch] = {
             "frames": frames[epoch],
