@@ -60,6 +60,9 @@ S9="$S8 --state-reset 0.05"
 # add to the twin's accuracy (docs/results/campaign.md, stage 10).
 TWIN_S9_PICK=runs/campaign/twin_s6/epochs/epoch_006_ema.pt
 S10="$S9"
+# Stage 11 (session 9): the same start with the twin's own recipe (stage 6's settings: 8 clips of 8
+# frames a step, 6 epochs) plus the resets: stage 10 minus its 24-frame clips.
+S11="$S6 --state-reset 0.05"
 stem="backbone._conv_stem backbone._bn0"
 blocks() { for i in $(seq 0 "$1"); do printf ' backbone._blocks.%d.' "$i"; done; }
 COMMON="--batch-sequences 2 --clip-length 8 --clips-per-epoch 160 \
@@ -69,7 +72,7 @@ COMMON="--batch-sequences 2 --clip-length 8 --clips-per-epoch 160 \
 run=$1; shift
 # the model: default = tchl_effnet, twin = single_effnet; stem + blocks 0-2 frozen unless _b
 case $run in
-  default_s10) preset=naive_effnet init=$TWIN_S9_PICK;;
+  default_s10|default_s11) preset=naive_effnet init=$TWIN_S9_PICK;;
   default*) preset=tchl_effnet init=runs/stage1/default.pt;;
   twin*) preset=single_effnet init=runs/stage1/single.pt;;
   *) echo "unknown run $run" >&2; exit 2;;
@@ -89,6 +92,7 @@ case $run in
   default_s8) stage="--data $MIX5 --val $VAL5 --init-from $S6_PICK $S8";;
   default_s9) stage="--data $MIX5 --val $VAL5 --init-from $S6_PICK $S9";;
   default_s10) stage="--data $MIX5 --val $VAL5 --init-from $init $S10";;
+  default_s11) stage="--data $MIX5 --val $VAL5 --init-from $init $S11";;
   *) echo "unknown run $run" >&2; exit 2;;
 esac
 # shellcheck disable=SC2086
