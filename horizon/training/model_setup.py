@@ -9,6 +9,7 @@ from typing import Any
 import torch
 
 from horizon.models import HorizonNet
+from horizon.models.convlstm import ConvLSTMCell
 from horizon.training.errors import TrainingError
 
 
@@ -109,9 +110,9 @@ def init_from_other_preset(source: HorizonNet, target: HorizonNet) -> list[str]:
         )
     target.load_state_dict(weights, strict=False)
     fresh = [key for key in places if key not in weights]
-    if target.lstm is not None:
-        with torch.no_grad():
-            for index, cell in enumerate(target.lstm.cells):
-                if cell.out_proj is not None and f"lstm.cells.{index}.out_proj.weight" in fresh:
-                    cell.out_proj.weight.zero_()
+    with torch.no_grad():
+        for name, module in target.named_modules():
+            fresh_cell = isinstance(module, ConvLSTMCell) and f"{name}.out_proj.weight" in fresh
+            if fresh_cell and module.out_proj is not None:
+                module.out_proj.weight.zero_()
     return fresh
