@@ -235,7 +235,8 @@ def main() -> None:
             parser.error(f"{args.incumbent} is not among the scored checkpoints")
         winner, bounds = stage9_pick(pool, served)
         print(
-            f"\nstage 9, against {served.checkpoint} (worst real set {100 * served.worst:.2f} %):"
+            f"\nthe stage-9 rule on the {args.sets} sets, against {served.checkpoint} "
+            f"(worst real set {100 * served.worst:.2f} %):"
         )
         for c, bound in bounds:
             print(f"  {c.checkpoint}: 5th percentile of the paired lead {100 * bound:+.2f} points")
