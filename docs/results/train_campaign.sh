@@ -63,6 +63,10 @@ S10="$S9"
 # Stage 11 (session 9): the same start with the twin's own recipe (stage 6's settings: 8 clips of 8
 # frames a step, 6 epochs) plus the resets: stage 10 minus its 24-frame clips.
 S11="$S6 --state-reset 0.05"
+# Stage 12 (session 10): a second cosine on stage 11's pick (the served default from session 10),
+# half its peak lr, new clips (seed 12): does more compute at a low rate still help?
+S11_PICK=runs/campaign/default_s11/epochs/epoch_006_ema.pt
+S12="$S11 --lr 0.0000125 --seed 12"
 stem="backbone._conv_stem backbone._bn0"
 blocks() { for i in $(seq 0 "$1"); do printf ' backbone._blocks.%d.' "$i"; done; }
 COMMON="--batch-sequences 2 --clip-length 8 --clips-per-epoch 160 \
@@ -73,6 +77,7 @@ run=$1; shift
 # the model: default = tchl_effnet, twin = single_effnet; stem + blocks 0-2 frozen unless _b
 case $run in
   default_s10|default_s11) preset=naive_effnet init=$TWIN_S9_PICK;;
+  default_s12) preset=naive_effnet init=$S11_PICK;;
   default*) preset=tchl_effnet init=runs/stage1/default.pt;;
   twin*) preset=single_effnet init=runs/stage1/single.pt;;
   *) echo "unknown run $run" >&2; exit 2;;
@@ -93,6 +98,7 @@ case $run in
   default_s9) stage="--data $MIX5 --val $VAL5 --init-from $S6_PICK $S9";;
   default_s10) stage="--data $MIX5 --val $VAL5 --init-from $init $S10";;
   default_s11) stage="--data $MIX5 --val $VAL5 --init-from $init $S11";;
+  default_s12) stage="--data $MIX5 --val $VAL5 --init-from $init $S12";;
   *) echo "unknown run $run" >&2; exit 2;;
 esac
 # shellcheck disable=SC2086
