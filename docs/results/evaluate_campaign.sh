@@ -1,23 +1,23 @@
 #!/bin/bash
-# Evaluates the checkpoints the selection rules of docs/results/campaign.md picked (the stage-9
-# default since session 9, the stage-9 twin since session 8) beside the stage-1 default and twin and
-# the previously served default (PREV, stage 8's; PREV_TWIN, where the twin changed), against
+# Evaluates the checkpoints the selection rules of docs/results/campaign.md picked (the stage-11
+# default since session 10, the stage-9 twin since session 8) beside the stage-1 default and twin and
+# the previously served default (PREV, stage 9's; PREV_TWIN, where the twin changed), against
 # the baselines on the validation and report-only sets, then writes
 # docs/results/README.md (summary.py: its tables take the compared rows from the metrics files).
-# ~20 min on 2 cores.
-#   MODEL=... SINGLE=... NAME=... SINGLE_NAME=... [PREV_LABEL=stage-8 PREV=...] \
+# ~30 min on 2 cores.
+#   MODEL=... SINGLE=... NAME=... SINGLE_NAME=... [PREV_LABEL=stage-9 PREV=...] \
 #     [PREV_TWIN_LABEL=stage-6 PREV_TWIN=... (unset or empty: no previous twin)] \
 #     THREADS=2 docs/results/evaluate_campaign.sh
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 MODEL=${MODEL:-models/default.onnx}
 SINGLE=${SINGLE:-models/single.onnx}
-NAME=${NAME:-tchl_effnet s9}
+NAME=${NAME:-naive_effnet s11}
 SINGLE_NAME=${SINGLE_NAME:-single_effnet s9}
 STAGE1=${STAGE1:-models/campaign/stage1_default.onnx}
 STAGE1_TWIN=${STAGE1_TWIN:-models/campaign/stage1_single.onnx}
-PREV_LABEL=${PREV_LABEL:-stage-8}
-PREV=${PREV:-models/campaign/stage8_default.onnx}
+PREV_LABEL=${PREV_LABEL:-stage-9}
+PREV=${PREV:-models/campaign/stage9_default.onnx}
 PREV_TWIN_LABEL=${PREV_TWIN_LABEL:-stage-6}
 PREV_TWIN=${PREV_TWIN:-}
 K=data_cache/kitti/original O=data_cache/odometry/original OP=data_cache/odometry/paper
@@ -40,6 +40,11 @@ R=${R:-docs/results}  # another folder: a dry run that fills the prediction cach
     --title "KITTI odometry 04 as recorded (another mount; validation)"
 "${EVAL[@]}" --data data_cache/odometry04_remount_paper --out $R/odometry04_remount \
     --title "KITTI odometry 04 re-mounted, 6 x 51 frames (validation)"
+# the wider re-mounts of the stage-11 rule (session 9 on)
+"${EVAL[@]}" --data data_cache/kitti0013_remount8_paper --out $R/kitti0013_remount8 \
+    --title "KITTI drive 0013 re-mounted, 8 x 144 frames, seed 113 (validation, stage 11 on)"
+"${EVAL[@]}" --data data_cache/odometry04_remount12_paper --out $R/odometry04_remount12 \
+    --title "KITTI odometry 04 re-mounted, 12 x 51 frames, seed 104 (validation, stage 11 on)"
 "${EVAL[@]}" --data data_cache/synth_val --out $R/synth_val --title "Synthetic validation (4 x 48)"
 # report only
 "${EVAL[@]}" --data data_cache/kitti/paper/2011_09_26_drive_0005 --out $R/kitti0005 \
