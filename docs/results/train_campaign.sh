@@ -67,6 +67,9 @@ S11="$S6 --state-reset 0.05"
 # half its peak lr, new clips (seed 12): does more compute at a low rate still help?
 S11_PICK=runs/campaign/default_s11/epochs/epoch_006_ema.pt
 S12="$S11 --lr 0.0000125 --seed 12"
+# Stage 13 (session 10): stage 12 exactly, its ConvLSTMs at 40x the rate (peak 5e-4): after stage
+# 11 their output projections were still ~0 (norm 0.015), so the state added nothing to the twin.
+S13="$S12 --lr-scale lstm.=40"
 stem="backbone._conv_stem backbone._bn0"
 blocks() { for i in $(seq 0 "$1"); do printf ' backbone._blocks.%d.' "$i"; done; }
 COMMON="--batch-sequences 2 --clip-length 8 --clips-per-epoch 160 \
@@ -77,7 +80,7 @@ run=$1; shift
 # the model: default = tchl_effnet, twin = single_effnet; stem + blocks 0-2 frozen unless _b
 case $run in
   default_s10|default_s11) preset=naive_effnet init=$TWIN_S9_PICK;;
-  default_s12) preset=naive_effnet init=$S11_PICK;;
+  default_s12|default_s13) preset=naive_effnet init=$S11_PICK;;
   default*) preset=tchl_effnet init=runs/stage1/default.pt;;
   twin*) preset=single_effnet init=runs/stage1/single.pt;;
   *) echo "unknown run $run" >&2; exit 2;;
@@ -99,6 +102,7 @@ case $run in
   default_s10) stage="--data $MIX5 --val $VAL5 --init-from $init $S10";;
   default_s11) stage="--data $MIX5 --val $VAL5 --init-from $init $S11";;
   default_s12) stage="--data $MIX5 --val $VAL5 --init-from $init $S12";;
+  default_s13) stage="--data $MIX5 --val $VAL5 --init-from $init $S13";;
   *) echo "unknown run $run" >&2; exit 2;;
 esac
 # shellcheck disable=SC2086
