@@ -14,7 +14,7 @@ from tiny_data import write_tiny_dataset
 
 from horizon import training
 from horizon.metrics import horizon_auc
-from horizon.models import load_checkpoint
+from horizon.models import create_model, load_checkpoint
 
 TINY_MODEL = ["input_width=64", "input_height=32", "hidden=8", "head_hidden=16", "init=random"]
 
@@ -512,3 +512,57 @@ def test_state_resets_change_training_and_resume_exactly(tiny: Path, tmp_path: P
     single[single.index("--preset") + 1] = "single_resnet18"
     with pytest.raises(training.TrainingError, match="needs a ConvLSTM"):
         training.main(single)
+
+
+def test_lr_scale_groups_parameters_by_the_first_matching_prefix() -> None:
+    model = create_model("tchl_resnet18", **training.parse_model_options(TINY_MODEL))
+    model.head.requires_grad_(False)
+    groups = training.parameter_groups(model, ["lstm.cells.0.=10", "lstm.=0.5"], 0.01)
+    by_scale = {g["lr_scale"]: {id(p) for p in g["params"]} for g in groups}
+    assert sorted(by_scale) == [0.5, 1.0, 10.0]
+    assert all(g["weight_decay"] == 0.01 for g in groups)
+    named = dict(model.named_parameters())
+    first = {id(p) for n, p in named.items() if n.startswith("lstm.cells.0.")}
+    second = {id(p) for n, p in named.items() if n.startswith("lstm.cells.1.")}
+    assert by_scale[10.0] == first and by_scale[0.5] == second
+    frozen = {id(p) for p in model.head.parameters()}
+    assert not frozen & set().union(*by_scale.values())
+    everything = {id(p) for p in model.parameters() if p.requires_grad}
+    assert set().union(*by_scale.values()) == everything
+    for bad in ("lstm.", "lstm.=0", "lstm.=-1", "=2", "lstm.=x", "lstm.=inf"):
+        with pytest.raises(training.TrainingError, match="PREFIX=FACTOR"):
+            training.parameter_groups(model, [bad], 0.0)
+    with pytest.raises(training.TrainingError, match="matches no trainable"):
+        training.parameter_groups(model, ["head.=2"], 0.0)  # frozen: nothing to scale
+
+
+def test_lr_scale_moves_its_parameters_by_its_factor_and_resumes_exactly(
+    tiny: Path, tmp_path: Path
+) -> None:
+    """From the same weights, AdamW moves a parameter about lr per step whatever its gradient:
+    scaled by 1e-3, the ConvLSTMs move about a thousandth as far, the rest as far as before."""
+    start = tmp_path / "start"
+    assert training.main(_argv(tiny, start, "--optimizer", "adamw", "--max-steps", "1")) == 0
+    init = _weights(start / "last.pt")
+    common = ("--optimizer", "adamw", "--init-from", str(start / "last.pt"), "--lr", "0.01")
+    scale = ("--lr-scale", "lstm.=0.001")
+    scaled, plain = tmp_path / "scaled", tmp_path / "plain"
+    assert training.main(_argv(tiny, scaled, *common, *scale)) == 0
+    assert training.main(_argv(tiny, plain, *common)) == 0
+    a, b = _weights(scaled / "last.pt"), _weights(plain / "last.pt")
+
+    def moved(weights: dict[str, torch.Tensor], prefix: str) -> float:
+        return sum(
+            float((weights[k].float() - init[k].float()).abs().sum())
+            for k in init
+            if k.startswith(prefix) and init[k].is_floating_point()
+        )
+
+    assert moved(a, "lstm.") < 0.01 * moved(b, "lstm.")
+    assert moved(a, "head.") > 0.5 * moved(b, "head.")
+    stepped = tmp_path / "stepped"
+    assert training.main(_argv(tiny, stepped, *common, *scale, "--max-steps", "2")) == 0
+    assert training.main(_argv(tiny, stepped, *common, *scale, "--resume")) == 0
+    _assert_same(_weights(scaled / "last.pt"), _weights(stepped / "last.pt"))
+    with pytest.raises(training.TrainingError, match="other settings"):
+        training.main(_argv(tiny, stepped, *common, "--lr-scale", "lstm.=0.01", "--resume"))

@@ -39,6 +39,7 @@ from horizon.training.ema import WeightAverage, effective_decay
 from horizon.training.errors import TrainingError
 from horizon.training.model_setup import (
     freeze_parameters,
+    parameter_groups,
     parse_model_options,
     set_batchnorm_mode,
 )
@@ -74,6 +75,7 @@ __all__ = [
     "epochs_that_fit",
     "freeze_parameters",
     "main",
+    "parameter_groups",
     "parse_model_options",
     "set_batchnorm_mode",
     "stop_reason",

@@ -28,6 +28,7 @@ RESUME_KEYS = (
     "clips_per_epoch",
     "seed",
     "lr",
+    "lr_scale",
     "warmup_steps",
     "loss",
     "model_option",

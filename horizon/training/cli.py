@@ -42,6 +42,14 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--lr", type=float, default=0.0, help="peak learning rate (default: 0.1 x B*S/128)"
     )
+    parser.add_argument(
+        "--lr-scale",
+        nargs="*",
+        default=[],
+        metavar="PREFIX=FACTOR",
+        help="train the parameters whose names start with PREFIX at FACTOR x the scheduled rate "
+        "(e.g. lstm.=40: fresh ConvLSTMs on a fine-tuned trunk); first match wins",
+    )
     parser.add_argument("--warmup-steps", type=int, default=0, help="linear warm-up steps")
     parser.add_argument(
         "--optimizer",

@@ -1,4 +1,4 @@
-"""What is trained: preset overrides, BatchNorm modes and frozen parameters."""
+"""What is trained: preset overrides, BatchNorm modes, frozen parameters and per-group rates."""
 
 from __future__ import annotations
 
@@ -63,6 +63,53 @@ def freeze_parameters(model: HorizonNet, prefixes: Sequence[str]) -> int:
     if prefixes and not count:
         raise TrainingError(f"--freeze-prefix {list(prefixes)} matches no parameter name")
     return count
+
+
+def parameter_groups(
+    model: torch.nn.Module, scales: Sequence[str], weight_decay: float
+) -> list[dict[str, Any]]:
+    """The trainable parameters in optimizer groups by ``--lr-scale PREFIX=FACTOR``.
+
+    A parameter whose name starts with a prefix trains at FACTOR times the schedule's rate (the
+    first matching prefix wins); the rest at 1x. Each group holds its ``lr_scale``, which the
+    training step multiplies into the scheduled rate and a checkpoint's optimizer state keeps.
+
+    Raises:
+        TrainingError: a malformed entry, a factor that is not positive, or a prefix that matches
+            no trainable parameter.
+    """
+    parsed: list[tuple[str, float]] = []
+    for entry in scales:
+        prefix, sep, text = entry.rpartition("=")
+        try:
+            factor = float(text)
+        except ValueError:
+            factor = float("nan")
+        if not sep or not prefix or not factor > 0 or factor == float("inf"):
+            raise TrainingError(
+                f"--lr-scale {entry!r}: expected PREFIX=FACTOR with a positive FACTOR, "
+                "e.g. lstm.=10"
+            )
+        parsed.append((prefix, factor))
+    groups: dict[float, list[torch.nn.Parameter]] = {}
+    matched = {prefix: 0 for prefix, _ in parsed}
+    for name, parameter in model.named_parameters():
+        if not parameter.requires_grad:
+            continue
+        factor = 1.0
+        for prefix, scale in parsed:
+            if name.startswith(prefix):
+                factor = scale
+                matched[prefix] += 1
+                break
+        groups.setdefault(factor, []).append(parameter)
+    unmatched = [prefix for prefix, count in matched.items() if not count]
+    if unmatched:
+        raise TrainingError(f"--lr-scale {unmatched} matches no trainable parameter name")
+    return [
+        {"params": params, "lr_scale": factor, "weight_decay": weight_decay}
+        for factor, params in sorted(groups.items())
+    ]
 
 
 # Config fields a checkpoint of another preset must share to start a network (--init-from): the

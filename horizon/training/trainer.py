@@ -36,6 +36,7 @@ from horizon.training.errors import TrainingError
 from horizon.training.model_setup import (
     freeze_parameters,
     init_from_other_preset,
+    parameter_groups,
     parse_model_options,
     set_batchnorm_mode,
 )
@@ -142,14 +143,21 @@ class Trainer:
         lr_max = args.lr if args.lr else default_lr(args.batch_sequences, args.clip_length)
         self.lr_max = lr_max
         self._plan_epochs(args.epochs)
-        trainable = [p for p in self.model.parameters() if p.requires_grad]
+        groups = parameter_groups(self.model, args.lr_scale, args.weight_decay)
         if args.optimizer == "sgd":
             self.optimizer: torch.optim.Optimizer = torch.optim.SGD(
-                trainable, lr=self.schedule(0), momentum=0.9, weight_decay=args.weight_decay
+                groups, lr=self.schedule(0), momentum=0.9
             )
         else:
-            self.optimizer = torch.optim.AdamW(
-                trainable, lr=self.schedule(0), weight_decay=args.weight_decay
+            self.optimizer = torch.optim.AdamW(groups, lr=self.schedule(0))
+        if args.lr_scale:
+            self.log(
+                "learning-rate scales: "
+                + ", ".join(
+                    f"x{g['lr_scale']:g} on {sum(p.numel() for p in g['params']):,} parameters"
+                    for g in groups
+                )
+                + f" ({' '.join(args.lr_scale)})"
             )
         if not 0.0 <= args.state_reset < 1.0:
             raise TrainingError(f"--state-reset {args.state_reset:g}: a probability in [0, 1)")
@@ -378,7 +386,7 @@ class Trainer:
         true_slope = batch["slope"].to(self.device).float()
         lr = self.schedule(self.global_step)
         for group in self.optimizer.param_groups:
-            group["lr"] = lr
+            group["lr"] = lr * group.get("lr_scale", 1.0)
         fractional_epoch = self.epoch + self.step_in_epoch / self.steps_per_epoch
         offset, slope, _ = self.model(frames, reset=self._resets(frames))
         loss = self.loss(offset, slope, true_offset, true_slope, fractional_epoch)
