@@ -11,8 +11,9 @@ the first). Rounds alternate off/on so drift on a shared machine hits both. Deco
 left out: they cost the same either way.
 
 Without ``--model`` (or when models/default.onnx is absent) it builds a torch-free proxy of the
-default preset (tchl_effnet: 448x224 input, stride-32 128-channel map, two ConvLSTM(128) on 14x7)
-with onnx.helper: five strided 3x3 convs and two ConvLSTM-shaped 3x3 convs, ~1.1 GFLOP per frame.
+default's shapes (naive_effnet and tchl_effnet alike: 448x224 input, stride-32 128-channel map,
+two ConvLSTM(128) on 14x7) with onnx.helper: five strided 3x3 convs and two ConvLSTM-shaped 3x3
+convs, ~1.1 GFLOP per frame.
 """
 
 from __future__ import annotations
