@@ -1,23 +1,23 @@
 #!/bin/bash
-# Evaluates the checkpoints the selection rules of docs/results/campaign.md picked (the stage-11
+# Evaluates the checkpoints the selection rules of docs/results/campaign.md picked (the stage-12
 # default since session 10, the stage-9 twin since session 8) beside the stage-1 default and twin and
-# the previously served default (PREV, stage 9's; PREV_TWIN, where the twin changed), against
+# the previously served default (PREV, stage 11's; PREV_TWIN, where the twin changed), against
 # the baselines on the validation and report-only sets, then writes
 # docs/results/README.md (summary.py: its tables take the compared rows from the metrics files).
 # ~30 min on 2 cores.
-#   MODEL=... SINGLE=... NAME=... SINGLE_NAME=... [PREV_LABEL=stage-9 PREV=...] \
+#   MODEL=... SINGLE=... NAME=... SINGLE_NAME=... [PREV_LABEL=stage-11 PREV=...] \
 #     [PREV_TWIN_LABEL=stage-6 PREV_TWIN=... (unset or empty: no previous twin)] \
 #     THREADS=2 docs/results/evaluate_campaign.sh
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 MODEL=${MODEL:-models/default.onnx}
 SINGLE=${SINGLE:-models/single.onnx}
-NAME=${NAME:-naive_effnet s11}
+NAME=${NAME:-naive_effnet s12}
 SINGLE_NAME=${SINGLE_NAME:-single_effnet s9}
 STAGE1=${STAGE1:-models/campaign/stage1_default.onnx}
 STAGE1_TWIN=${STAGE1_TWIN:-models/campaign/stage1_single.onnx}
-PREV_LABEL=${PREV_LABEL:-stage-9}
-PREV=${PREV:-models/campaign/stage9_default.onnx}
+PREV_LABEL=${PREV_LABEL:-stage-11}
+PREV=${PREV:-models/campaign/stage11_default.onnx}
 PREV_TWIN_LABEL=${PREV_TWIN_LABEL:-stage-6}
 PREV_TWIN=${PREV_TWIN:-}
 K=data_cache/kitti/original O=data_cache/odometry/original OP=data_cache/odometry/paper
