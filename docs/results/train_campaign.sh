@@ -70,6 +70,10 @@ S12="$S11 --lr 0.0000125 --seed 12"
 # Stage 13 (session 10): stage 12 exactly, its ConvLSTMs at 40x the rate (peak 5e-4): after stage
 # 11 their output projections were still ~0 (norm 0.015), so the state added nothing to the twin.
 S13="$S12 --lr-scale lstm.=40"
+# Stage 14 (session 10): the served stage-12 pick on stage 8's 24-frame clips (3 a step), stage 13's
+# rates: can longer clips make the state worth something?
+S12_PICK=runs/campaign/default_s12/epochs/epoch_002_ema.pt
+S14="$S13 --clip-length 24 --batch-sequences 3 --clips-per-epoch 90 --seed 14"
 stem="backbone._conv_stem backbone._bn0"
 blocks() { for i in $(seq 0 "$1"); do printf ' backbone._blocks.%d.' "$i"; done; }
 COMMON="--batch-sequences 2 --clip-length 8 --clips-per-epoch 160 \
@@ -81,6 +85,7 @@ run=$1; shift
 case $run in
   default_s10|default_s11) preset=naive_effnet init=$TWIN_S9_PICK;;
   default_s12|default_s13) preset=naive_effnet init=$S11_PICK;;
+  default_s14) preset=naive_effnet init=$S12_PICK;;
   default*) preset=tchl_effnet init=runs/stage1/default.pt;;
   twin*) preset=single_effnet init=runs/stage1/single.pt;;
   *) echo "unknown run $run" >&2; exit 2;;
@@ -103,6 +108,7 @@ case $run in
   default_s11) stage="--data $MIX5 --val $VAL5 --init-from $init $S11";;
   default_s12) stage="--data $MIX5 --val $VAL5 --init-from $init $S12";;
   default_s13) stage="--data $MIX5 --val $VAL5 --init-from $init $S13";;
+  default_s14) stage="--data $MIX5 --val $VAL5 --init-from $init $S14";;
   *) echo "unknown run $run" >&2; exit 2;;
 esac
 # shellcheck disable=SC2086

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 import shutil
 import sys
 from pathlib import Path
@@ -47,15 +48,14 @@ FIGURES = {
 
 
 # a stage's runs, by their folder names under runs/campaign/ (stage 4's end in _s4, stage 5's in
-# _s5 or _s5b; stages 6-13's in _s6 .. _s13: drawn with stage 5, the same validation sets)
+# _s5 or _s5b; stages 6 on in _s6, _s7, .. _s14, ...: drawn with stage 5, the same validation sets)
 def stage_of(run: str) -> str:
-    for suffix in ("_s5", "_s5b", "_s6", "_s7", "_s8", "_s9", "_s10", "_s11", "_s12", "_s13"):
-        if run.endswith(suffix):
-            return "s5"
+    if re.search(r"_s(5b?|[6-9]|\d\d)$", run):
+        return "s5"
     return "s4" if run.endswith("_s4") else "s3"
 
 
-# B x S by stage (train_campaign.sh): 8 clips of 8 from stage 5b, 3 of 24 in stages 8-10 (the
+# B x S by stage (train_campaign.sh): 8 clips of 8 from stage 5b, 3 of 24 in stages 8-10 and 14 (the
 # twin's stage-9 run twin_s6 has stage 6's 8 of 8; stage 11 8 of 8 again), else 2 of 8
 STEP_FRAMES = {
     "_s5b": 64,
@@ -67,11 +67,13 @@ STEP_FRAMES = {
     "_s11": 64,
     "_s12": 64,
     "_s13": 64,
+    "_s14": 72,
 }
 # Runs that continue another run's pick: the frames that pick had seen (default_s8 and
 # default_s9 fine-tune default_s6's EMA at epoch 5, 150 steps of 64 frames; default_s10 and
 # default_s11 start from twin_s6's EMA at epoch 6, 180 steps of 64; default_s12 from
-# default_s11's EMA at epoch 6, 180 more, and default_s13 too).
+# default_s11's EMA at epoch 6, 180 more, and default_s13 too; default_s14 from default_s12's EMA
+# at epoch 2, 60 more).
 INIT_FRAMES = {
     "default_s8": 150 * 64,
     "default_s9": 150 * 64,
@@ -79,6 +81,7 @@ INIT_FRAMES = {
     "default_s11": 180 * 64,
     "default_s12": 360 * 64,
     "default_s13": 360 * 64,
+    "default_s14": 360 * 64 + 60 * 64,
 }
 
 
