@@ -129,3 +129,33 @@ def test_the_stage11_rule_reads_only_scores_on_the_wider_re_mounts(
     pool.use_sets("stage9")
     (candidate,) = pool.load([path])
     assert candidate.worst == 0.9
+
+
+def test_the_stage14_guard_refuses_a_lead_on_the_worst_set_bought_on_another(
+    pool: ModuleType,
+) -> None:
+    """Constant L_e per set: AUC about (0.25 - e) / 0.25. The candidate lifts the incumbent's worst
+    set (0.10 -> 0.05: 0.60 -> 0.80) but drops another (0.05 -> 0.08: 0.80 -> 0.68, still above
+    the incumbent's worst): the worst-set rule takes it, the guard does not."""
+
+    def errors(per_set: list[float]) -> dict[str, object]:
+        return {
+            name: {f"m{k}": [e] * 10 for k in range(3)}
+            for name, e in zip(pool.REAL, per_set, strict=True)
+        }
+
+    sets = dict.fromkeys((*pool.REAL, pool.SYNTHETIC), 0.6)
+    served = pool.Candidate("s/epochs/epoch_002_ema.pt", sets, errors([0.05, 0.05, 0.05, 0.10]))
+    traded = pool.Candidate("r/epochs/epoch_002_ema.pt", sets, errors([0.08, 0.05, 0.05, 0.05]))
+    # 0.4 and 0.8 point lost on the first set (L_e +0.001 and +0.002)
+    fair = pool.Candidate("r/epochs/epoch_005_ema.pt", sets, errors([0.051, 0.05, 0.05, 0.07]))
+    close = pool.Candidate("r/epochs/epoch_006_ema.pt", sets, errors([0.052, 0.05, 0.05, 0.07]))
+    assert pool.stage9_pick([traded], served, draws=100)[0] is traded
+    assert pool.stage9_pick([traded], served, draws=100, guarded=True)[0] is None
+    failed = pool.guard_failures(traded, served, draws=100)
+    assert list(failed) == [pool.REAL[0]]
+    assert failed[pool.REAL[0]] == pytest.approx(-0.12, abs=0.005)
+    assert pool.guard_failures(fair, served, draws=100) == {}
+    assert list(pool.guard_failures(close, served, draws=100)) == [pool.REAL[0]]
+    winner, _ = pool.stage9_pick([traded, close, fair], served, draws=100, guarded=True)
+    assert winner is fair

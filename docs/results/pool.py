@@ -116,17 +116,19 @@ def paired_lower_bound(
     seed: int = 0,
     block: int = 10,
     quantile: float = 0.05,
+    sets: tuple[str, ...] | None = None,
 ) -> float:
     """The ``quantile`` of (candidate minus incumbent) worst-real-set AUC over paired bootstrap
     draws: each draw resamples every real set's sequences with replacement (a set of one sequence:
-    its blocks of ``block`` frames), the same draw for both models (stage 9's proposed rule)."""
+    its blocks of ``block`` frames), the same draw for both models (stage 9's proposed rule).
+    ``sets``: judge the worst of these instead of the rule's real sets (one set: its own lead)."""
     import numpy as np
 
     from horizon.metrics import horizon_auc
 
     rng = np.random.default_rng(seed)
     units: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
-    for name in REAL:
+    for name in sets or REAL:
         names = sorted(incumbent[name])
         if sorted(candidate[name]) != names:
             raise ValueError(f"{name}: the two models were scored on different sequences")
@@ -161,11 +163,31 @@ def stage9_verdict(pick: Candidate, scored: list[Candidate], incumbent: str) -> 
     )
 
 
+# Stage 14's guard: on every real set the candidate's paired median lead is at least this.
+GUARD = -0.005  # -0.5 point of AUC
+
+
+def guard_failures(
+    candidate: Candidate, served: Candidate, draws: int = 2000, guard: float = GUARD
+) -> dict[str, float]:
+    """The real sets on which ``candidate``'s paired median lead over ``served`` falls below
+    ``guard`` (stage 14), with those medians; empty: it passes."""
+    assert candidate.errors is not None and served.errors is not None
+    medians = {
+        name: paired_lower_bound(
+            candidate.errors, served.errors, draws=draws, quantile=0.5, sets=(name,)
+        )
+        for name in REAL
+    }
+    return {name: m for name, m in medians.items() if m < guard}
+
+
 def stage9_pick(
-    ranked: list[Candidate], served: Candidate, draws: int = 2000
+    ranked: list[Candidate], served: Candidate, draws: int = 2000, guarded: bool = False
 ) -> tuple[Candidate | None, list[tuple[Candidate, float]]]:
     """The stage-9 rule: the best-ranked of ``ranked`` whose paired lead over ``served`` has its
-    5th percentile above zero (None: the served file stays), and every candidate's bound."""
+    5th percentile above zero (None: the served file stays), and every candidate's bound;
+    ``guarded`` (stage 14): the winner must also pass :func:`guard_failures` on every real set."""
     if served.errors is None:
         raise ValueError(f"{served.checkpoint}: scored without --per-frame")
     bounds = []
@@ -173,7 +195,14 @@ def stage9_pick(
         if c.errors is None:
             raise ValueError(f"{c.checkpoint}: scored without --per-frame")
         bounds.append((c, paired_lower_bound(c.errors, served.errors, draws=draws)))
-    winner = next((c for c, bound in bounds if bound > 0), None)
+    winner = next(
+        (
+            c
+            for c, bound in bounds
+            if bound > 0 and not (guarded and guard_failures(c, served, draws=draws))
+        ),
+        None,
+    )
     return winner, bounds
 
 
@@ -214,6 +243,12 @@ def main() -> None:
         nargs="+",
         help="stage 9: only these runs' files are candidates, each judged against --incumbent",
     )
+    parser.add_argument(
+        "--guard",
+        action="store_true",
+        help="stage 14: with --runs, the winner's paired median lead must also be at least "
+        f"{100 * GUARD:+.1f} point on every real set",
+    )
     args = parser.parse_args()
     use_sets(args.sets)
     # stages 5 on (the stage-5 validation sets): _s5, _s5b, _s6 .. _s10 ...
@@ -233,13 +268,18 @@ def main() -> None:
         served = next((c for c in everything if c.checkpoint == args.incumbent), None)
         if served is None:
             parser.error(f"{args.incumbent} is not among the scored checkpoints")
-        winner, bounds = stage9_pick(pool, served)
+        winner, bounds = stage9_pick(pool, served, guarded=args.guard)
         print(
-            f"\nthe stage-9 rule on the {args.sets} sets, against {served.checkpoint} "
-            f"(worst real set {100 * served.worst:.2f} %):"
+            f"\nthe stage-9 rule on the {args.sets} sets"
+            + (f", guarded (every set's median lead >= {100 * GUARD:+.1f})" if args.guard else "")
+            + f", against {served.checkpoint} (worst real set {100 * served.worst:.2f} %):"
         )
         for c, bound in bounds:
             print(f"  {c.checkpoint}: 5th percentile of the paired lead {100 * bound:+.2f} points")
+            if args.guard and bound > 0:
+                failed = guard_failures(c, served)
+                for name, median in failed.items():
+                    print(f"    guard: {SHORT[name]} median lead {100 * median:+.2f} points")
         print(f"-> {winner.checkpoint} replaces it" if winner else "-> the served file stays")
         return
     print(table(pool))
