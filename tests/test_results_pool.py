@@ -157,5 +157,10 @@ def test_the_stage14_guard_refuses_a_lead_on_the_worst_set_bought_on_another(
     assert failed[pool.REAL[0]] == pytest.approx(-0.12, abs=0.005)
     assert pool.guard_failures(fair, served, draws=100) == {}
     assert list(pool.guard_failures(close, served, draws=100)) == [pool.REAL[0]]
-    winner, _ = pool.stage9_pick([traded, close, fair], served, draws=100, guarded=True)
+    failures: dict[str, dict[str, float]] = {}
+    winner, _ = pool.stage9_pick(
+        [traded, close, fair], served, draws=100, guarded=True, failures=failures
+    )
     assert winner is fair
+    assert list(failures) == [traded.checkpoint, close.checkpoint, fair.checkpoint]
+    assert failures[fair.checkpoint] == {} and list(failures[close.checkpoint]) == [pool.REAL[0]]

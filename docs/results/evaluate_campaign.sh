@@ -4,7 +4,8 @@
 # the previously served default (PREV, stage 11's; PREV_TWIN, where the twin changed), against
 # the baselines on the validation and report-only sets, then writes
 # docs/results/README.md (summary.py: its tables take the compared rows from the metrics files).
-# ~30 min on 2 cores.
+# ~21 min measured in session 10 (THREADS=1 beside a training run; prediction cache warm for
+# the older sets).
 #   MODEL=... SINGLE=... NAME=... SINGLE_NAME=... [PREV_LABEL=stage-11 PREV=...] \
 #     [PREV_TWIN_LABEL=stage-6 PREV_TWIN=... (unset or empty: no previous twin)] \
 #     THREADS=2 docs/results/evaluate_campaign.sh

@@ -183,11 +183,17 @@ def guard_failures(
 
 
 def stage9_pick(
-    ranked: list[Candidate], served: Candidate, draws: int = 2000, guarded: bool = False
+    ranked: list[Candidate],
+    served: Candidate,
+    draws: int = 2000,
+    guarded: bool = False,
+    failures: dict[str, dict[str, float]] | None = None,
 ) -> tuple[Candidate | None, list[tuple[Candidate, float]]]:
     """The stage-9 rule: the best-ranked of ``ranked`` whose paired lead over ``served`` has its
     5th percentile above zero (None: the served file stays), and every candidate's bound;
-    ``guarded`` (stage 14): the winner must also pass :func:`guard_failures` on every real set."""
+    ``guarded`` (stage 14): the winner must also pass :func:`guard_failures` on every real set,
+    which is computed for each candidate whose bound is above zero and, when ``failures`` is
+    given, recorded there by checkpoint."""
     if served.errors is None:
         raise ValueError(f"{served.checkpoint}: scored without --per-frame")
     bounds = []
@@ -195,14 +201,15 @@ def stage9_pick(
         if c.errors is None:
             raise ValueError(f"{c.checkpoint}: scored without --per-frame")
         bounds.append((c, paired_lower_bound(c.errors, served.errors, draws=draws)))
-    winner = next(
-        (
-            c
-            for c, bound in bounds
-            if bound > 0 and not (guarded and guard_failures(c, served, draws=draws))
-        ),
-        None,
-    )
+    winner = None
+    for c, bound in bounds:
+        if bound <= 0:
+            continue
+        failed = guard_failures(c, served, draws=draws) if guarded else {}
+        if failures is not None and guarded:
+            failures[c.checkpoint] = failed
+        if not failed and winner is None:
+            winner = c
     return winner, bounds
 
 
@@ -250,6 +257,8 @@ def main() -> None:
         f"{100 * GUARD:+.1f} point on every real set",
     )
     args = parser.parse_args()
+    if args.guard and not args.runs:
+        parser.error("--guard applies to the --runs decision; give --runs and --incumbent")
     use_sets(args.sets)
     # stages 5 on (the stage-5 validation sets): _s5, _s5b, _s6 .. _s10 ...
     stage5_on = re.compile(rf"campaign_{args.model}_s([5-9]|\d\d)\D*_scores\.json")
@@ -268,7 +277,8 @@ def main() -> None:
         served = next((c for c in everything if c.checkpoint == args.incumbent), None)
         if served is None:
             parser.error(f"{args.incumbent} is not among the scored checkpoints")
-        winner, bounds = stage9_pick(pool, served, guarded=args.guard)
+        failures: dict[str, dict[str, float]] = {}
+        winner, bounds = stage9_pick(pool, served, guarded=args.guard, failures=failures)
         print(
             f"\nthe stage-9 rule on the {args.sets} sets"
             + (f", guarded (every set's median lead >= {100 * GUARD:+.1f})" if args.guard else "")
@@ -276,10 +286,8 @@ def main() -> None:
         )
         for c, bound in bounds:
             print(f"  {c.checkpoint}: 5th percentile of the paired lead {100 * bound:+.2f} points")
-            if args.guard and bound > 0:
-                failed = guard_failures(c, served)
-                for name, median in failed.items():
-                    print(f"    guard: {SHORT[name]} median lead {100 * median:+.2f} points")
+            for name, median in failures.get(c.checkpoint, {}).items():
+                print(f"    guard: {SHORT[name]} median lead {100 * median:+.2f} points")
         print(f"-> {winner.checkpoint} replaces it" if winner else "-> the served file stays")
         return
     print(table(pool))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -85,7 +86,7 @@ def parameter_groups(
             factor = float(text)
         except ValueError:
             factor = float("nan")
-        if not sep or not prefix or not factor > 0 or factor == float("inf"):
+        if not sep or not prefix or not 0 < factor < math.inf:
             raise TrainingError(
                 f"--lr-scale {entry!r}: expected PREFIX=FACTOR with a positive FACTOR, "
                 "e.g. lstm.=10"
