@@ -64,6 +64,42 @@ def max_horizon_error(
     return torch.maximum((du + dv).abs(), (du - dv).abs())
 
 
+def error_change(
+    offset: torch.Tensor,
+    slope: torch.Tensor,
+    true_offset: torch.Tensor,
+    true_slope: torch.Tensor,
+    aspect: float,
+) -> torch.Tensor:
+    """How far the error line moves between consecutive frames, in units of the image height.
+
+    With the signed border errors ``du ± dv`` of :func:`max_horizon_error`, the change from frame
+    ``t - 1`` to ``t`` is ``max(|Δ(du + dv)|, |Δ(du - dv)|) = |Δdu| + |Δdv|``: the largest
+    movement of the predicted line at either border that the true line did not make. A prediction
+    that tracks the truth scores 0 however the camera moves; a constant error scores 0 too, while
+    jitter and lag do not. It bounds the step of ``A_TV`` (``|ΔL_e| <= |Δdu| + |Δdv|``).
+
+    Args:
+        offset, slope, true_offset, true_slope: ``(B, S)`` clips of ``S >= 2`` frames, time last.
+        aspect: image width over height.
+
+    Returns:
+        A ``(B, S - 1)`` tensor.
+    """
+    if not aspect > 0:
+        raise LossError(f"aspect (W/H) must be positive, got {aspect}")
+    if offset.dim() != 2 or offset.shape[1] < 2:
+        raise LossError(f"error_change needs (B, S >= 2) clips, got shape {tuple(offset.shape)}")
+    limit = math.pi / 2 - SLOPE_MARGIN_RAD
+    du = offset - true_offset
+    dv = (
+        0.5
+        * aspect
+        * (torch.tan(slope.clamp(-limit, limit)) - torch.tan(true_slope.clamp(-limit, limit)))
+    )
+    return (du[:, 1:] - du[:, :-1]).abs() + (dv[:, 1:] - dv[:, :-1]).abs()
+
+
 class AdaptiveLoss:
     """The paper's adaptive loss: Huber early, blended into ``L_e`` by a cosine schedule.
 

@@ -11,7 +11,13 @@ import torch
 import torch.nn.functional as F
 
 from horizon import geometry
-from horizon.losses import AdaptiveLoss, LossError, huber_loss, max_horizon_error
+from horizon.losses import (
+    AdaptiveLoss,
+    LossError,
+    error_change,
+    huber_loss,
+    max_horizon_error,
+)
 
 
 def test_huber_is_delta_one_on_both_outputs() -> None:
@@ -89,3 +95,47 @@ def test_invalid_settings() -> None:
         AdaptiveLoss(5, mode="l2")
     with pytest.raises(LossError):
         max_horizon_error(torch.zeros(1), torch.zeros(1), torch.zeros(1), torch.zeros(1), 0.0)
+
+
+def test_error_change_by_hand() -> None:
+    """Aspect 2: a slope error of atan(0.1) is a border error of +-0.1 (dv = 0.1)."""
+    true_offset, true_slope = torch.zeros(1, 3), torch.zeros(1, 3)
+    offset = torch.tensor([[0.0, 0.05, 0.05]])
+    slope = torch.tensor([[0.0, 0.0, math.atan(0.1)]])
+    change = error_change(offset, slope, true_offset, true_slope, aspect=2.0)
+    assert change.shape == (1, 2)
+    assert change[0].tolist() == pytest.approx([0.05, 0.1])
+
+
+def test_error_change_ignores_what_the_truth_does_and_a_constant_error() -> None:
+    rng = np.random.default_rng(3)
+    true_offset = torch.tensor(rng.uniform(-0.3, 0.3, (4, 6)))
+    true_slope = torch.tensor(rng.uniform(-0.4, 0.4, (4, 6)))
+    # a prediction that tracks the truth with a fixed offset error (slope exact): no change
+    change = error_change(true_offset + 0.07, true_slope, true_offset, true_slope, aspect=3.0)
+    assert float(change.abs().max()) == pytest.approx(0.0, abs=1e-12)
+    # a prediction frozen at frame 0 while the truth moves: the truth's own movement
+    frozen_o, frozen_s = true_offset[:, :1].expand(-1, 6), true_slope[:, :1].expand(-1, 6)
+    change = error_change(frozen_o, frozen_s, true_offset, true_slope, aspect=3.0)
+    tan = torch.tan(true_slope)
+    expected = (true_offset.diff(dim=1)).abs() + 1.5 * tan.diff(dim=1).abs()
+    assert torch.allclose(change, expected)
+
+
+def test_error_change_bounds_the_step_of_the_total_variation() -> None:
+    """|L_e(t) - L_e(t-1)| <= error_change: the term bounds A_TV's summand."""
+    rng = np.random.default_rng(4)
+    args = [torch.tensor(rng.uniform(-0.5, 0.5, (50, 8))) for _ in range(4)]
+    err = max_horizon_error(*args, aspect=625 / 190)
+    change = error_change(*args, aspect=625 / 190)
+    assert bool((err.diff(dim=1).abs() <= change + 1e-12).all())
+    assert bool((change > err.diff(dim=1).abs() + 1e-3).any())  # a bound, not the same thing
+
+
+def test_error_change_refuses_single_frames_and_bad_aspects() -> None:
+    one = torch.zeros(2, 1)
+    with pytest.raises(LossError, match="S >= 2"):
+        error_change(one, one, one, one, aspect=2.0)
+    two = torch.zeros(2, 2)
+    with pytest.raises(LossError, match="aspect"):
+        error_change(two, two, two, two, aspect=0.0)

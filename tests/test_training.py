@@ -566,3 +566,26 @@ def test_lr_scale_moves_its_parameters_by_its_factor_and_resumes_exactly(
     _assert_same(_weights(scaled / "last.pt"), _weights(stepped / "last.pt"))
     with pytest.raises(training.TrainingError, match="other settings"):
         training.main(_argv(tiny, stepped, *common, "--lr-scale", "lstm.=0.01", "--resume"))
+
+
+def test_temporal_weight_changes_training_and_resumes_exactly(tiny: Path, tmp_path: Path) -> None:
+    """``--temporal-weight`` adds the error line's movement to the loss: the weights end elsewhere
+    than with the paper's loss, and a run stopped and resumed ends where a straight one does."""
+    term = ("--temporal-weight", "5")
+    straight, stepped, plain = tmp_path / "straight", tmp_path / "stepped", tmp_path / "plain"
+    assert training.main(_argv(tiny, straight, *term)) == 0
+    assert training.main(_argv(tiny, stepped, *term, "--max-steps", "3")) == 0
+    assert training.main(_argv(tiny, stepped, *term, "--resume")) == 0
+    assert training.main(_argv(tiny, plain)) == 0
+    _assert_same(_weights(straight / "last.pt"), _weights(stepped / "last.pt"))
+    a, b = _weights(straight / "last.pt"), _weights(plain / "last.pt")
+    assert any(not torch.equal(a[k], b[k]) for k in a)
+    with pytest.raises(training.TrainingError, match="other settings"):
+        training.main(_argv(tiny, stepped, "--temporal-weight", "1", "--resume"))
+    for bad in ("-1", "nan", "inf"):
+        with pytest.raises(training.TrainingError, match="temporal-weight"):
+            training.main(_argv(tiny, tmp_path / "bad", "--temporal-weight", bad))
+    one = _argv(tiny, tmp_path / "one", *term)
+    one[one.index("--clip-length") + 1] = "1"
+    with pytest.raises(training.TrainingError, match="at least 2 frames"):
+        training.main(one)

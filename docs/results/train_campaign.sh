@@ -74,6 +74,11 @@ S13="$S12 --lr-scale lstm.=40"
 # rates: can longer clips make the state worth something?
 S12_PICK=runs/campaign/default_s12/epochs/epoch_002_ema.pt
 S14="$S13 --clip-length 24 --batch-sequences 3 --clips-per-epoch 90 --seed 14"
+# Stage 15 (session 11): stage 14 exactly plus a temporal term in the loss (the error line's
+# movement between frames, --temporal-weight 1): a job for the state that the trunk alone cannot do.
+# Stage 14's folder was lost with session 10's checkout; its init, the served default, was recovered
+# from models/default.onnx into S12_PICK's path (python -m model_export.recover).
+S15="$S14 --temporal-weight 1"
 stem="backbone._conv_stem backbone._bn0"
 blocks() { for i in $(seq 0 "$1"); do printf ' backbone._blocks.%d.' "$i"; done; }
 COMMON="--batch-sequences 2 --clip-length 8 --clips-per-epoch 160 \
@@ -85,7 +90,7 @@ run=$1; shift
 case $run in
   default_s10|default_s11) preset=naive_effnet init=$TWIN_S9_PICK;;
   default_s12|default_s13) preset=naive_effnet init=$S11_PICK;;
-  default_s14) preset=naive_effnet init=$S12_PICK;;
+  default_s14|default_s15) preset=naive_effnet init=$S12_PICK;;
   default*) preset=tchl_effnet init=runs/stage1/default.pt;;
   twin*) preset=single_effnet init=runs/stage1/single.pt;;
   *) echo "unknown run $run" >&2; exit 2;;
@@ -109,6 +114,7 @@ case $run in
   default_s12) stage="--data $MIX5 --val $VAL5 --init-from $init $S12";;
   default_s13) stage="--data $MIX5 --val $VAL5 --init-from $init $S13";;
   default_s14) stage="--data $MIX5 --val $VAL5 --init-from $init $S14";;
+  default_s15) stage="--data $MIX5 --val $VAL5 --init-from $init $S15";;
   *) echo "unknown run $run" >&2; exit 2;;
 esac
 # shellcheck disable=SC2086

@@ -38,6 +38,7 @@ RESUME_KEYS = (
     "optimizer",
     "ema",
     "state_reset",
+    "temporal_weight",
 )
 # Of those, these may be switched on at a resume of a run saved without them (then stay fixed).
 ADDABLE_KEYS = ("ema",)

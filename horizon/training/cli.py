@@ -128,6 +128,15 @@ def build_parser() -> argparse.ArgumentParser:
         "(drawn from the seed and step, so a resume draws the same), training the network to "
         "estimate from any frame rather than lean on its state; 0 = off",
     )
+    parser.add_argument(
+        "--temporal-weight",
+        type=float,
+        default=0.0,
+        metavar="W",
+        help="add W x the mean movement of the error line between consecutive frames "
+        "(horizon.losses.error_change: jitter and lag the true line did not make) to the loss; "
+        "0 = off (the paper's loss)",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     return parser
 

@@ -22,7 +22,7 @@ import torch
 from torch.utils.data import DataLoader
 
 from horizon.baselines import TrainingMean
-from horizon.losses import AdaptiveLoss
+from horizon.losses import AdaptiveLoss, error_change
 from horizon.models import create_model, load_checkpoint, save_checkpoint
 from horizon.training.budget import epochs_that_fit, stop_reason
 from horizon.training.checkpointing import (
@@ -158,6 +158,12 @@ class Trainer:
                     for g in groups
                 )
                 + f" ({' '.join(args.lr_scale)})"
+            )
+        if not 0.0 <= args.temporal_weight < math.inf:
+            raise TrainingError(f"--temporal-weight {args.temporal_weight:g}: a finite weight >= 0")
+        if args.temporal_weight and args.clip_length < 2:
+            raise TrainingError(
+                "--temporal-weight needs clips of at least 2 frames (--clip-length)"
             )
         if not 0.0 <= args.state_reset < 1.0:
             raise TrainingError(f"--state-reset {args.state_reset:g}: a probability in [0, 1)")
@@ -390,6 +396,9 @@ class Trainer:
         fractional_epoch = self.epoch + self.step_in_epoch / self.steps_per_epoch
         offset, slope, _ = self.model(frames, reset=self._resets(frames))
         loss = self.loss(offset, slope, true_offset, true_slope, fractional_epoch)
+        if self.args.temporal_weight:
+            change = error_change(offset, slope, true_offset, true_slope, self.loss.aspect)
+            loss = loss + self.args.temporal_weight * change.mean()
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()  # type: ignore[no-untyped-call]
         if self.args.clip_grad:
