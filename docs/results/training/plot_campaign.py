@@ -7,7 +7,8 @@ Reads ``runs/campaign/<run>/epochs.csv`` (written by ``horizon train``), copies 
 validation set plus the selection score (their mean), a line per run (dashed: its ``--ema``
 files, scored by ``horizon validate`` into ``runs/campaign/<run>/scores_*.json``, copied beside
 the CSVs), frames seen (optimiser steps x frames per step) on the x axis and the CPU-hours of
-each point in the legend. Stage 5's also gets ``campaign_s5_worst_set.png``: the worst real
+each point in the legend. A run whose folder is gone (a fresh checkout has no ``runs/``) is drawn
+from the copies committed here. Stage 5's also gets ``campaign_s5_worst_set.png``: the worst real
 validation set of each run's scored ``--ema`` files, the number its selection rules read.
 
     .venv/bin/python docs/results/training/plot_campaign.py [--stage s3|s4|s5] [RUN ...]
@@ -48,15 +49,15 @@ FIGURES = {
 
 
 # a stage's runs, by their folder names under runs/campaign/ (stage 4's end in _s4, stage 5's in
-# _s5 or _s5b; stages 6 on in _s6, _s7, .. _s14, ...: drawn with stage 5, the same validation sets)
+# _s5 or _s5b; stages 6 on in _s6, _s7, .. _s15, ...: drawn with stage 5, the same validation sets)
 def stage_of(run: str) -> str:
     if re.search(r"_s(5b?|[6-9]|\d\d)$", run):
         return "s5"
     return "s4" if run.endswith("_s4") else "s3"
 
 
-# B x S by stage (train_campaign.sh): 8 clips of 8 from stage 5b, 3 of 24 in stages 8-10 and 14 (the
-# twin's stage-9 run twin_s6 has stage 6's 8 of 8; stage 11 8 of 8 again), else 2 of 8
+# B x S by stage (train_campaign.sh): 8 clips of 8 from stage 5b, 3 of 24 in stages 8-10, 14 and
+# 15 (the twin's stage-9 run twin_s6 has stage 6's 8 of 8; stage 11 8 of 8 again), else 2 of 8
 STEP_FRAMES = {
     "_s5b": 64,
     "_s6": 64,
@@ -68,12 +69,13 @@ STEP_FRAMES = {
     "_s12": 64,
     "_s13": 64,
     "_s14": 72,
+    "_s15": 72,
 }
 # Runs that continue another run's pick: the frames that pick had seen (default_s8 and
 # default_s9 fine-tune default_s6's EMA at epoch 5, 150 steps of 64 frames; default_s10 and
 # default_s11 start from twin_s6's EMA at epoch 6, 180 steps of 64; default_s12 from
 # default_s11's EMA at epoch 6, 180 more, and default_s13 too; default_s14 from default_s12's EMA
-# at epoch 2, 60 more).
+# at epoch 2, 60 more, and default_s15 too).
 INIT_FRAMES = {
     "default_s8": 150 * 64,
     "default_s9": 150 * 64,
@@ -82,6 +84,7 @@ INIT_FRAMES = {
     "default_s12": 360 * 64,
     "default_s13": 360 * 64,
     "default_s14": 360 * 64 + 60 * 64,
+    "default_s15": 360 * 64 + 60 * 64,
 }
 
 
@@ -127,10 +130,11 @@ def stage1_start(run: str, stage: str) -> dict[str, float] | None:
     return point
 
 
-def read_run(path: Path, stage: str) -> list[dict[str, float]]:
+def read_run(path: Path, stage: str, run: str) -> list[dict[str, float]]:
+    """``run``'s epochs.csv at ``path`` (its folder's or the committed copy)."""
     short = dict(SETS[stage])
-    per_step = frames_per_step(path.parent.name)
-    start = INIT_FRAMES.get(path.parent.name, 0)
+    per_step = frames_per_step(run)
+    start = INIT_FRAMES.get(run, 0)
     rows = []
     with path.open() as fh:
         for row in csv.DictReader(fh):
@@ -156,8 +160,11 @@ def read_ema(name: str, stage: str, rows: list[dict[str, float]]) -> list[dict[s
     scored = [
         i for p in sorted((RUNS / name).glob("scores_*.json")) for i in json.loads(p.read_text())
     ]
+    committed = HERE / f"campaign_{name}_scores.json"
     if scored:
-        (HERE / f"campaign_{name}_scores.json").write_text(json.dumps(scored, indent=1) + "\n")
+        committed.write_text(json.dumps(scored, indent=1) + "\n")
+    elif committed.is_file():  # the run folder is gone: its scores as committed
+        scored = json.loads(committed.read_text())
     points = {}
     for item in scored:
         checkpoint = Path(item["checkpoint"]).name
@@ -218,14 +225,20 @@ def main(argv: list[str]) -> int:
     runs = {}
     emas = {}
     for name in names:
-        source = RUNS / name / "epochs.csv"
-        shutil.copyfile(source, HERE / f"campaign_{name}_epochs.csv")
+        source, copy = RUNS / name / "epochs.csv", HERE / f"campaign_{name}_epochs.csv"
+        if source.is_file():
+            shutil.copyfile(source, copy)
+        elif not copy.is_file():
+            raise SystemExit(f"no {source} and no committed {copy.name}")
         start = stage1_start(name, stage)
-        rows = read_run(source, stage)
+        start_copy = HERE / f"campaign_{name}_start.json"
+        if start:
+            start_copy.write_text(json.dumps(start, indent=2) + "\n")
+        elif start_copy.is_file():  # its evaluations are gone: the point as committed
+            start = json.loads(start_copy.read_text())
+        rows = read_run(copy, stage, name)
         emas[name] = read_ema(name, stage, rows)
         runs[name] = ([start] if start else []) + rows
-        if start:
-            (HERE / f"campaign_{name}_start.json").write_text(json.dumps(start, indent=2) + "\n")
     panels = ["score", *(panel for _, panel in SETS[stage])]
     fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.6), sharey=True)
     for ax, panel in zip(axes, panels, strict=True):
