@@ -589,3 +589,37 @@ def test_temporal_weight_changes_training_and_resumes_exactly(tiny: Path, tmp_pa
     one[one.index("--clip-length") + 1] = "1"
     with pytest.raises(training.TrainingError, match="at least 2 frames"):
         training.main(one)
+
+
+def test_temporal_prefix_keeps_the_term_off_the_other_parameters(
+    tiny: Path, tmp_path: Path
+) -> None:
+    """With ``--temporal-prefix lstm.`` the term's gradient reaches only the ConvLSTMs: after one
+    step the trunk and head are where the paper's loss puts them, the ConvLSTMs elsewhere; without
+    the prefix the term moves the trunk too."""
+    start = tmp_path / "start"
+    assert training.main(_argv(tiny, start, "--max-steps", "1")) == 0
+    init = ("--max-steps", "1", "--init-from", str(start / "last.pt"))
+    term = ("--temporal-weight", "5")
+    runs = {
+        "plain": (),
+        "prefixed": (*term, "--temporal-prefix", "lstm."),
+        "everywhere": term,
+    }
+    weights = {}
+    for name, extra in runs.items():
+        assert training.main(_argv(tiny, tmp_path / name, *init, *extra)) == 0
+        weights[name] = _weights(tmp_path / name / "last.pt")
+
+    def same(a: str, b: str, prefix: str) -> bool:
+        keys = [k for k in weights[a] if k.startswith(prefix) and weights[a][k].is_floating_point()]
+        assert keys, prefix
+        return all(torch.equal(weights[a][k], weights[b][k]) for k in keys)
+
+    assert same("prefixed", "plain", "backbone.") and same("prefixed", "plain", "head.")
+    assert not same("prefixed", "plain", "lstm.")
+    assert not same("everywhere", "plain", "backbone.")
+    with pytest.raises(training.TrainingError, match="give both"):
+        training.main(_argv(tiny, tmp_path / "bad", "--temporal-prefix", "lstm."))
+    with pytest.raises(training.TrainingError, match="no trainable parameter"):
+        training.main(_argv(tiny, tmp_path / "bad", *term, "--temporal-prefix", "nothing."))

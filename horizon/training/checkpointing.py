@@ -39,6 +39,7 @@ RESUME_KEYS = (
     "ema",
     "state_reset",
     "temporal_weight",
+    "temporal_prefix",
 )
 # Of those, these may be switched on at a resume of a run saved without them (then stay fixed).
 ADDABLE_KEYS = ("ema",)

@@ -137,6 +137,15 @@ def build_parser() -> argparse.ArgumentParser:
         "(horizon.losses.error_change: jitter and lag the true line did not make) to the loss; "
         "0 = off (the paper's loss)",
     )
+    parser.add_argument(
+        "--temporal-prefix",
+        nargs="*",
+        default=[],
+        metavar="PREFIX",
+        help="--temporal-weight's term trains only the parameters whose names start with a "
+        "PREFIX (e.g. lstm.: the state learns to steady the line, the trunk and head train on the "
+        "per-frame loss alone); default: every trainable parameter",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     return parser
 

@@ -165,6 +165,18 @@ class Trainer:
             raise TrainingError(
                 "--temporal-weight needs clips of at least 2 frames (--clip-length)"
             )
+        self.temporal_parameters = [
+            p
+            for n, p in self.model.named_parameters()
+            if p.requires_grad and n.startswith(tuple(args.temporal_prefix))
+        ]
+        if args.temporal_prefix and not args.temporal_weight:
+            raise TrainingError("--temporal-prefix applies to --temporal-weight's term; give both")
+        if args.temporal_prefix and not self.temporal_parameters:
+            raise TrainingError(
+                f"--temporal-prefix {' '.join(args.temporal_prefix)}: no trainable parameter name "
+                "starts with it"
+            )
         if not 0.0 <= args.state_reset < 1.0:
             raise TrainingError(f"--state-reset {args.state_reset:g}: a probability in [0, 1)")
         if args.state_reset and not (config.kind == "temporal" and config.stateful):
@@ -396,11 +408,26 @@ class Trainer:
         fractional_epoch = self.epoch + self.step_in_epoch / self.steps_per_epoch
         offset, slope, _ = self.model(frames, reset=self._resets(frames))
         loss = self.loss(offset, slope, true_offset, true_slope, fractional_epoch)
-        if self.args.temporal_weight:
-            change = error_change(offset, slope, true_offset, true_slope, self.loss.aspect)
-            loss = loss + self.args.temporal_weight * change.mean()
         self.optimizer.zero_grad(set_to_none=True)
-        loss.backward()  # type: ignore[no-untyped-call]
+        if self.args.temporal_weight:
+            change = (
+                self.args.temporal_weight
+                * error_change(offset, slope, true_offset, true_slope, self.loss.aspect).mean()
+            )
+            if self.temporal_parameters:  # --temporal-prefix: the term trains only these
+                grads = torch.autograd.grad(
+                    change, self.temporal_parameters, retain_graph=True, allow_unused=True
+                )
+                loss.backward()  # type: ignore[no-untyped-call]
+                for parameter, grad in zip(self.temporal_parameters, grads, strict=True):
+                    if grad is not None:
+                        parameter.grad = grad if parameter.grad is None else parameter.grad + grad
+                loss = loss.detach() + change.detach()
+            else:
+                loss = loss + change
+                loss.backward()  # type: ignore[no-untyped-call]
+        else:
+            loss.backward()  # type: ignore[no-untyped-call]
         if self.args.clip_grad:
             torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.args.clip_grad)
         self.optimizer.step()
