@@ -409,25 +409,22 @@ class Trainer:
         offset, slope, _ = self.model(frames, reset=self._resets(frames))
         loss = self.loss(offset, slope, true_offset, true_slope, fractional_epoch)
         self.optimizer.zero_grad(set_to_none=True)
+        total: torch.Tensor = loss
+        grads: tuple[torch.Tensor | None, ...] = ()
         if self.args.temporal_weight:
-            change = (
-                self.args.temporal_weight
-                * error_change(offset, slope, true_offset, true_slope, self.loss.aspect).mean()
-            )
+            change = error_change(offset, slope, true_offset, true_slope, self.loss.aspect)
+            term = change.mean() * self.args.temporal_weight
             if self.temporal_parameters:  # --temporal-prefix: the term trains only these
                 grads = torch.autograd.grad(
-                    change, self.temporal_parameters, retain_graph=True, allow_unused=True
+                    term, self.temporal_parameters, retain_graph=True, allow_unused=True
                 )
-                loss.backward()  # type: ignore[no-untyped-call]
-                for parameter, grad in zip(self.temporal_parameters, grads, strict=True):
-                    if grad is not None:
-                        parameter.grad = grad if parameter.grad is None else parameter.grad + grad
-                loss = loss.detach() + change.detach()
             else:
-                loss = loss + change
-                loss.backward()  # type: ignore[no-untyped-call]
-        else:
-            loss.backward()  # type: ignore[no-untyped-call]
+                total = loss + term
+            loss = loss.detach() + term.detach()
+        total.backward()  # type: ignore[no-untyped-call]
+        for parameter, grad in zip(self.temporal_parameters, grads, strict=False):
+            if grad is not None:
+                parameter.grad = grad if parameter.grad is None else parameter.grad + grad
         if self.args.clip_grad:
             torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.args.clip_grad)
         self.optimizer.step()
