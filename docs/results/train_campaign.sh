@@ -82,6 +82,9 @@ S15="$S14 --temporal-weight 1"
 # Stage 15b (session 11): the term trains only the ConvLSTMs (--temporal-prefix lstm.): stage 15's
 # term reached the trunk, which steadied the line by reading less of the frame (re-mounts -10 points).
 S15B="$S15 --temporal-prefix lstm."
+# Stage 16 (session 11): stage 15 at a fifth of its weight (a later flag wins): does a smaller term
+# keep stage 15's steadier line without its cost on the re-mounts?
+S16="$S15 --temporal-weight 0.2"
 stem="backbone._conv_stem backbone._bn0"
 blocks() { for i in $(seq 0 "$1"); do printf ' backbone._blocks.%d.' "$i"; done; }
 COMMON="--batch-sequences 2 --clip-length 8 --clips-per-epoch 160 \
@@ -93,7 +96,7 @@ run=$1; shift
 case $run in
   default_s10|default_s11) preset=naive_effnet init=$TWIN_S9_PICK;;
   default_s12|default_s13) preset=naive_effnet init=$S11_PICK;;
-  default_s14|default_s15|default_s15b) preset=naive_effnet init=$S12_PICK;;
+  default_s14|default_s15|default_s15b|default_s16) preset=naive_effnet init=$S12_PICK;;
   default*) preset=tchl_effnet init=runs/stage1/default.pt;;
   twin*) preset=single_effnet init=runs/stage1/single.pt;;
   *) echo "unknown run $run" >&2; exit 2;;
@@ -119,6 +122,7 @@ case $run in
   default_s14) stage="--data $MIX5 --val $VAL5 --init-from $init $S14";;
   default_s15) stage="--data $MIX5 --val $VAL5 --init-from $init $S15";;
   default_s15b) stage="--data $MIX5 --val $VAL5 --init-from $init $S15B";;
+  default_s16) stage="--data $MIX5 --val $VAL5 --init-from $init $S16";;
   *) echo "unknown run $run" >&2; exit 2;;
 esac
 # shellcheck disable=SC2086

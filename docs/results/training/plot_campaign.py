@@ -56,8 +56,8 @@ def stage_of(run: str) -> str:
     return "s4" if run.endswith("_s4") else "s3"
 
 
-# B x S by stage (train_campaign.sh): 8 clips of 8 from stage 5b, 3 of 24 in stages 8-10, 14,
-# 15 and 15b (the twin's stage-9 run twin_s6 has stage 6's 8 of 8; stage 11 8 of 8 again), else 2 of 8
+# B x S by stage (train_campaign.sh): 8 clips of 8 from stage 5b, 3 of 24 in stages 8-10 and
+# 14-16 (the twin's stage-9 run twin_s6 has stage 6's 8 of 8; stage 11 8 of 8 again), else 2 of 8
 STEP_FRAMES = {
     "_s5b": 64,
     "_s6": 64,
@@ -71,12 +71,13 @@ STEP_FRAMES = {
     "_s14": 72,
     "_s15": 72,
     "_s15b": 72,
+    "_s16": 72,
 }
 # Runs that continue another run's pick: the frames that pick had seen (default_s8 and
 # default_s9 fine-tune default_s6's EMA at epoch 5, 150 steps of 64 frames; default_s10 and
 # default_s11 start from twin_s6's EMA at epoch 6, 180 steps of 64; default_s12 from
 # default_s11's EMA at epoch 6, 180 more, and default_s13 too; default_s14 from default_s12's EMA
-# at epoch 2, 60 more, and default_s15 / default_s15b too).
+# at epoch 2, 60 more, and stages 15, 15b and 16 too).
 INIT_FRAMES = {
     "default_s8": 150 * 64,
     "default_s9": 150 * 64,
@@ -87,6 +88,7 @@ INIT_FRAMES = {
     "default_s14": 360 * 64 + 60 * 64,
     "default_s15": 360 * 64 + 60 * 64,
     "default_s15b": 360 * 64 + 60 * 64,
+    "default_s16": 360 * 64 + 60 * 64,
 }
 
 
