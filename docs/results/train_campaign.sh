@@ -76,7 +76,7 @@ S12_PICK=runs/campaign/default_s12/epochs/epoch_002_ema.pt
 S14="$S13 --clip-length 24 --batch-sequences 3 --clips-per-epoch 90 --seed 14"
 # Stage 15 (session 11): stage 14 exactly plus a temporal term in the loss (the error line's
 # movement between frames, --temporal-weight 1): a job for the state that the trunk alone cannot do.
-# Stage 14's folder was lost with session 10's checkout; its init, the served default, was recovered
+# Stage 14's folder was gone from session 11's checkout; its init, the served default, was recovered
 # from models/default.onnx into S12_PICK's path (python -m model_export.recover).
 S15="$S14 --temporal-weight 1"
 # Stage 15b (session 11): the term trains only the ConvLSTMs (--temporal-prefix lstm.): stage 15's
