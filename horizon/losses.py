@@ -32,6 +32,24 @@ def huber_loss(
     )
 
 
+def _border_errors(
+    offset: torch.Tensor,
+    slope: torch.Tensor,
+    true_offset: torch.Tensor,
+    true_slope: torch.Tensor,
+    aspect: float,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(du, dv)``: the signed error at the line's centre and its half-spread across the width,
+    so the signed errors at the left and right borders are ``du -+ dv`` (slopes clamped so
+    ``tan`` and its gradient stay finite)."""
+    if not aspect > 0:
+        raise LossError(f"aspect (W/H) must be positive, got {aspect}")
+    limit = math.pi / 2 - SLOPE_MARGIN_RAD
+    tan_pred = torch.tan(slope.clamp(-limit, limit))
+    tan_true = torch.tan(true_slope.clamp(-limit, limit))
+    return offset - true_offset, 0.5 * aspect * (tan_pred - tan_true)
+
+
 def max_horizon_error(
     offset: torch.Tensor,
     slope: torch.Tensor,
@@ -54,13 +72,7 @@ def max_horizon_error(
     Returns:
         A tensor of the inputs' shape.
     """
-    if not aspect > 0:
-        raise LossError(f"aspect (W/H) must be positive, got {aspect}")
-    limit = math.pi / 2 - SLOPE_MARGIN_RAD
-    tan_pred = torch.tan(slope.clamp(-limit, limit))
-    tan_true = torch.tan(true_slope.clamp(-limit, limit))
-    du = offset - true_offset
-    dv = 0.5 * aspect * (tan_pred - tan_true)
+    du, dv = _border_errors(offset, slope, true_offset, true_slope, aspect)
     return torch.maximum((du + dv).abs(), (du - dv).abs())
 
 
@@ -86,17 +98,9 @@ def error_change(
     Returns:
         A ``(B, S - 1)`` tensor.
     """
-    if not aspect > 0:
-        raise LossError(f"aspect (W/H) must be positive, got {aspect}")
     if offset.dim() != 2 or offset.shape[1] < 2:
         raise LossError(f"error_change needs (B, S >= 2) clips, got shape {tuple(offset.shape)}")
-    limit = math.pi / 2 - SLOPE_MARGIN_RAD
-    du = offset - true_offset
-    dv = (
-        0.5
-        * aspect
-        * (torch.tan(slope.clamp(-limit, limit)) - torch.tan(true_slope.clamp(-limit, limit)))
-    )
+    du, dv = _border_errors(offset, slope, true_offset, true_slope, aspect)
     return (du[:, 1:] - du[:, :-1]).abs() + (dv[:, 1:] - dv[:, :-1]).abs()
 
 

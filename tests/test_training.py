@@ -492,18 +492,27 @@ def test_a_resume_drops_the_log_rows_logged_after_the_checkpoint(
     assert "2 log rows past the checkpoint dropped" in (out / "train.log").read_text()
 
 
-def test_state_resets_change_training_and_resume_exactly(tiny: Path, tmp_path: Path) -> None:
-    """``--state-reset``'s draws come from (seed, step): a run stopped and resumed ends with the
-    weights of a straight one, and both differ from a run without resets."""
-    resets = ("--state-reset", "0.5")
+def _assert_resumes_exactly_and_changes_training(
+    tiny: Path, tmp_path: Path, flags: tuple[str, ...], stop_at: int
+) -> Path:
+    """A run with ``flags`` stopped at ``stop_at`` and resumed ends with the weights of a straight
+    one, and both differ from a run without ``flags``. Returns the stopped-and-resumed run."""
     straight, stepped, plain = tmp_path / "straight", tmp_path / "stepped", tmp_path / "plain"
-    assert training.main(_argv(tiny, straight, *resets)) == 0
-    assert training.main(_argv(tiny, stepped, *resets, "--max-steps", "2")) == 0
-    assert training.main(_argv(tiny, stepped, *resets, "--resume")) == 0
+    assert training.main(_argv(tiny, straight, *flags)) == 0
+    assert training.main(_argv(tiny, stepped, *flags, "--max-steps", str(stop_at))) == 0
+    assert training.main(_argv(tiny, stepped, *flags, "--resume")) == 0
     assert training.main(_argv(tiny, plain)) == 0
     _assert_same(_weights(straight / "last.pt"), _weights(stepped / "last.pt"))
     a, b = _weights(straight / "last.pt"), _weights(plain / "last.pt")
     assert any(not torch.equal(a[k], b[k]) for k in a)
+    return stepped
+
+
+def test_state_resets_change_training_and_resume_exactly(tiny: Path, tmp_path: Path) -> None:
+    """``--state-reset``'s draws come from (seed, step): a run stopped and resumed ends with the
+    weights of a straight one, and both differ from a run without resets."""
+    resets = ("--state-reset", "0.5")
+    stepped = _assert_resumes_exactly_and_changes_training(tiny, tmp_path, resets, stop_at=2)
     with pytest.raises(training.TrainingError, match="other settings"):
         training.main(_argv(tiny, stepped, "--state-reset", "0.25", "--resume"))
     with pytest.raises(training.TrainingError, match="probability"):
@@ -572,14 +581,7 @@ def test_temporal_weight_changes_training_and_resumes_exactly(tiny: Path, tmp_pa
     """``--temporal-weight`` adds the error line's movement to the loss: the weights end elsewhere
     than with the paper's loss, and a run stopped and resumed ends where a straight one does."""
     term = ("--temporal-weight", "5")
-    straight, stepped, plain = tmp_path / "straight", tmp_path / "stepped", tmp_path / "plain"
-    assert training.main(_argv(tiny, straight, *term)) == 0
-    assert training.main(_argv(tiny, stepped, *term, "--max-steps", "3")) == 0
-    assert training.main(_argv(tiny, stepped, *term, "--resume")) == 0
-    assert training.main(_argv(tiny, plain)) == 0
-    _assert_same(_weights(straight / "last.pt"), _weights(stepped / "last.pt"))
-    a, b = _weights(straight / "last.pt"), _weights(plain / "last.pt")
-    assert any(not torch.equal(a[k], b[k]) for k in a)
+    stepped = _assert_resumes_exactly_and_changes_training(tiny, tmp_path, term, stop_at=3)
     with pytest.raises(training.TrainingError, match="other settings"):
         training.main(_argv(tiny, stepped, "--temporal-weight", "1", "--resume"))
     for bad in ("-1", "nan", "inf"):

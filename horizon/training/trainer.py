@@ -410,21 +410,15 @@ class Trainer:
         loss = self.loss(offset, slope, true_offset, true_slope, fractional_epoch)
         self.optimizer.zero_grad(set_to_none=True)
         total: torch.Tensor = loss
-        grads: tuple[torch.Tensor | None, ...] = ()
         if self.args.temporal_weight:
             change = error_change(offset, slope, true_offset, true_slope, self.loss.aspect)
             term = change.mean() * self.args.temporal_weight
             if self.temporal_parameters:  # --temporal-prefix: the term trains only these
-                grads = torch.autograd.grad(
-                    term, self.temporal_parameters, retain_graph=True, allow_unused=True
-                )
+                term.backward(inputs=self.temporal_parameters, retain_graph=True)
             else:
                 total = loss + term
             loss = loss.detach() + term.detach()
         total.backward()  # type: ignore[no-untyped-call]
-        for parameter, grad in zip(self.temporal_parameters, grads, strict=False):
-            if grad is not None:
-                parameter.grad = grad if parameter.grad is None else parameter.grad + grad
         if self.args.clip_grad:
             torch.nn.utils.clip_grad_norm_(self.model.parameters(), self.args.clip_grad)
         self.optimizer.step()
