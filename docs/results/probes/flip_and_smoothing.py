@@ -1,0 +1,124 @@
+"""Probe: what test-time flip averaging and stronger smoothing buy on the validation sets.
+
+For each model file and set, every sequence is run whole twice (state carried): as recorded and
+mirrored left-right (the network input flipped; the mirrored line has the same offset and the
+negated slope). Predictions are cached in ``--cache`` so variants are cheap. Variants scored:
+raw, flip-averaged, and either one smoothed exponentially at each ``--alphas`` value.
+
+Usage: python docs/results/probes/flip_and_smoothing.py --models NAME=PATH ... --sets SPEC ...
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from horizon.evaluation import _iter_sequences
+from horizon.geometry import Horizon, max_horizon_error
+from horizon.metrics import average_total_variation, horizon_auc
+from horizon.predictors import OnnxPredictor, Predictor, TorchPredictor
+
+
+def load(path: str) -> Predictor:
+    return OnnxPredictor(path, threads=1) if path.endswith(".onnx") else TorchPredictor(path)
+
+
+def predictions(model: Predictor, spec: str, cache: Path) -> list[dict]:
+    """Per sequence: raw and mirrored normalized predictions, the fits and the labels' lines."""
+    out = []
+    for sequence, frames, fits in _iter_sequences(
+        spec, model.input_width, model.input_height, model.fit, model.pad_value
+    ):
+        key = cache / f"{abs(hash((spec, sequence.name))) % 10**12}.npz"
+        if key.is_file():
+            with np.load(key) as z:
+                raw, flipped = z["raw"], z["flipped"]
+        else:
+            frames = list(frames)
+            raw = model.predict_sequence(iter(frames))
+            mirrored = model.predict_sequence(iter(np.ascontiguousarray(f[:, ::-1]) for f in frames))
+            flipped = mirrored * np.array([1.0, -1.0])
+            key.parent.mkdir(parents=True, exist_ok=True)
+            np.savez(key, raw=raw, flipped=flipped)
+        out.append({"raw": raw, "flipped": flipped, "fits": fits, "labels": sequence.labels})
+    return out
+
+
+def smooth(values: np.ndarray, alphas: tuple[float, float], warm: bool) -> np.ndarray:
+    """Causal exponential smoothing per column (offset, slope); ``warm``: the newest frame's
+    weight is ``max(alpha, 1 / (t + 1))``, a running mean until the average is ``1 / alpha``
+    frames long (a random-walk Kalman filter started from no knowledge)."""
+    out = np.empty_like(values)
+    a = np.asarray(alphas, dtype=np.float64)
+    for t in range(len(values)):
+        w = np.maximum(a, 1.0 / (t + 1)) if warm else (np.ones(2) if t == 0 else a)
+        out[t] = values[t] if t == 0 else w * values[t] + (1.0 - w) * out[t - 1]
+    return out
+
+
+def score(model: Predictor, sequences: list[dict], values_of) -> tuple[float, float]:
+    errors, per_sequence = [], []
+    for seq in sequences:
+        values = values_of(seq)
+        seq_errors = [
+            max_horizon_error(
+                fit.inverse(
+                    Horizon.from_normalized(
+                        float(o), float(s), model.input_width, model.input_height
+                    )
+                ),
+                label.horizon,
+            )
+            for (o, s), fit, label in zip(values, seq["fits"], seq["labels"], strict=True)
+        ]
+        errors.extend(seq_errors)
+        per_sequence.append(seq_errors)
+    return 100.0 * horizon_auc(errors), average_total_variation(per_sequence)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--models", nargs="+", required=True)
+    parser.add_argument("--sets", nargs="+", required=True)
+    parser.add_argument("--alphas", nargs="+", type=float, default=[1.0, 0.5, 0.3, 0.2, 0.1, 0.05])
+    parser.add_argument("--kinds", nargs="+", default=["raw", "flip"])
+    parser.add_argument("--split", action="store_true", help="offset and slope alphas apart")
+    parser.add_argument("--cache", default="runs/probe/flip_cache")
+    parser.add_argument("--json", default=None)
+    args = parser.parse_args()
+    report = {}
+    for item in args.models:
+        name, path = item.split("=", 1)
+        model = load(path)
+        report[name] = {}
+        for spec in args.sets:
+            seqs = predictions(model, spec, Path(args.cache) / name)
+            rows = {}
+            pairs = [(a, a) for a in args.alphas]
+            if args.split:
+                pairs = [(ao, at) for ao in args.alphas for at in args.alphas]
+            for kind in args.kinds:
+                for warm in (False, True):
+                    for ao, at in pairs:
+                        def values_of(seq, kind=kind, pair=(ao, at), warm=warm):
+                            v = seq["raw"]
+                            if kind == "flip":
+                                v = 0.5 * (seq["raw"] + seq["flipped"])
+                            return smooth(v, pair, warm)
+
+                        auc, atv = score(model, seqs, values_of)
+                        tag = "warm" if warm else "exp"
+                        rows[f"{kind} {tag} ao={ao:g} at={at:g}"] = {"auc": auc, "atv": atv}
+            report[name][spec] = rows
+            if not args.split:
+                line = "  ".join(f"{k} {v['auc']:.2f}" for k, v in rows.items())
+                print(f"{name} {spec}: {line}", flush=True)
+    if args.json:
+        Path(args.json).write_text(json.dumps(report, indent=1))
+
+
+if __name__ == "__main__":
+    main()
