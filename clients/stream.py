@@ -96,7 +96,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="measure the lane lines' vanishing point in every frame and compare it with the "
         "estimates (road video; needs no labels)",
     )
-    parser.add_argument("--smoothing", type=float, help="exponential smoothing alpha (0, 1]")
+    parser.add_argument(
+        "--smoothing",
+        type=float,
+        help="alpha (0, 1] of the warm-started exponential smoothing (default: the service's; "
+        "1 = off)",
+    )
     parser.add_argument("--jpeg-quality", type=int, default=90, help="JPEG quality 1-100")
     parser.add_argument("--max-frames", type=int, help="stop after this many frames")
     parser.add_argument("--max-reconnects", type=int, default=5, help="attempts before giving up")

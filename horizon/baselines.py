@@ -5,8 +5,6 @@
   frame's own image. What a model that learned nothing but the label distribution would predict.
 * :func:`mount_prior`: a level horizon through the principal point (the line ``y = cy``): what a
   fixed, level camera predicts. On KITTI it is strong because the cameras are mounted nearly level.
-* :func:`exponential_smoothing`: ``s_t = alpha x_t + (1 - alpha) s_(t-1)`` along one sequence, for
-  a model's per-frame ``(offset, slope)``.
 * :class:`VanishingPointBaseline`: the classical pipeline of ``lu-vp-detect`` (LSD segments, RANSAC
   over orthogonal vanishing-point triplets, spherical voting), made to run on OpenCV 5.
 
@@ -93,29 +91,6 @@ def mount_prior(label: FrameLabel) -> Horizon:
     """A level horizon through the principal point of the label's camera: the line ``y = cy``."""
     cy = label.intrinsics.cy
     return Horizon(label.width, label.height, cy, cy)
-
-
-# -- exponential smoothing -----------------------------------------------------------------------
-def exponential_smoothing(values: npt.ArrayLike, alpha: float = 0.5) -> FloatArray:
-    """Causal exponential smoothing along axis 0: ``s_0 = x_0``, ``s_t = a x_t + (1 - a) s_(t-1)``.
-
-    Args:
-        values: ``(T, ...)`` per-frame values of one sequence (e.g. ``(T, 2)`` offset and slope).
-        alpha: weight of the newest frame, in ``(0, 1]``; 1 means no smoothing.
-
-    Returns:
-        Array of the same shape, float64.
-    """
-    if not 0.0 < alpha <= 1.0:
-        raise BaselineError(f"smoothing alpha must be in (0, 1], got {alpha}")
-    x = np.asarray(values, dtype=np.float64)
-    out = np.empty_like(x)
-    if x.shape[0] == 0:
-        return out
-    out[0] = x[0]
-    for t in range(1, x.shape[0]):
-        out[t] = alpha * x[t] + (1.0 - alpha) * out[t - 1]
-    return out
 
 
 # -- vanishing points ----------------------------------------------------------------------------

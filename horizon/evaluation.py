@@ -7,7 +7,9 @@ maximum horizon error ``L_e`` of :func:`horizon.geometry.max_horizon_error` ther
 625x190 paper format this is the paper's measure). The methods compared:
 
 ``model``            the checkpoint (``.pt``) or ONNX model given with ``--model``;
-``model_smoothed``   its per-frame ``(offset, slope)`` smoothed exponentially (alpha = 0.5);
+``model_smoothed``   its per-frame ``(offset, slope)`` smoothed exponentially, warm-started
+                     (:func:`horizon.smoothing.exponential_smoothing`; ``--smoothing``, default
+                     :data:`horizon.smoothing.DEFAULT_SMOOTHING`);
 ``single``           the single-frame twin (``--single``), and ``single_smoothed``;
 ``training_mean``    the mean training horizon (:class:`horizon.baselines.TrainingMean`);
 ``mount_prior``      a level horizon through the principal point;
@@ -35,12 +37,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from horizon.baselines import (
-    TrainingMean,
-    VanishingPointBaseline,
-    exponential_smoothing,
-    mount_prior,
-)
+from horizon.baselines import TrainingMean, VanishingPointBaseline, mount_prior
 from horizon.data.labels import FrameLabel
 from horizon.geometry import (
     Horizon,
@@ -58,15 +55,14 @@ from horizon.metrics import (
     pose_auc,
 )
 from horizon.predictors import Predictor, load_predictor
+from horizon.smoothing import DEFAULT_SMOOTHING, exponential_smoothing, smoothing_weight
 
 FloatArray = npt.NDArray[np.float64]
-SMOOTHING_ALPHA = 0.5
-
 METHOD_LABELS = {
     "model": "{name}",
-    "model_smoothed": "{name} + smoothing (α=0.5)",
+    "model_smoothed": "{name} + smoothing (α={alpha:g})",
     "single": "{single}",
-    "single_smoothed": "{single} + smoothing (α=0.5)",
+    "single_smoothed": "{single} + smoothing (α={alpha:g})",
     "training_mean": "training mean",
     "mount_prior": "mount prior (level, through principal point)",
     "vp": "vanishing points (lu-vp-detect)",
@@ -136,8 +132,12 @@ def _cache_file(cache_dir: Path, predictor: Predictor, spec: str) -> Path | None
 
 
 def _predict_model(
-    predictor: Predictor, spec: str, smoothed: bool, cache_dir: Path | None = None
+    predictor: Predictor,
+    spec: str,
+    smoothing: float | None,
+    cache_dir: Path | None = None,
 ) -> tuple[MethodResult, MethodResult, float]:
+    """Raw and (with a ``smoothing`` alpha; ``None``: not computed) smoothed lines per sequence."""
     raw, smooth = MethodResult(), MethodResult()
     frames_done, seconds = 0, 0.0
     cache = None if cache_dir is None else _cache_file(cache_dir, predictor, spec)
@@ -161,9 +161,10 @@ def _predict_model(
             raise EvaluationError(
                 f"{sequence.name}: {len(normalized)} predictions for {len(sequence.labels)} labels"
             )
-        for target, values in ((raw, normalized), (smooth, exponential_smoothing(normalized))):
-            if target is smooth and not smoothed:
-                continue
+        variants = [(raw, normalized)]
+        if smoothing is not None:
+            variants.append((smooth, exponential_smoothing(normalized, smoothing)))
+        for target, values in variants:
             target.horizons[sequence.name] = [
                 fit.inverse(
                     Horizon.from_normalized(
@@ -263,6 +264,7 @@ def evaluate_methods(
     sources: dict[str, str | None] | None = None,
     cache_dir: str | Path | None = None,
     compare: dict[str, Predictor] | None = None,
+    smoothing: float = DEFAULT_SMOOTHING,
 ) -> dict[str, Any]:
     """Run the model and every baseline on ``data`` and write the outputs into ``out``.
 
@@ -278,6 +280,7 @@ def evaluate_methods(
         cache_dir: keep each model file's predictions here and reuse them while the file is
             unchanged (so the twin can be evaluated while the main model still trains).
         compare: further models by display name, each a row ``compare:NAME`` (unsmoothed).
+        smoothing: alpha of the smoothed rows (:func:`horizon.smoothing.exponential_smoothing`).
 
     Returns:
         The ``metrics.json`` document.
@@ -289,15 +292,15 @@ def evaluate_methods(
     timing: dict[str, float] = {}
     cache = None if cache_dir is None else Path(cache_dir)
     results["model"], results["model_smoothed"], timing["model"] = _predict_model(
-        model, data, smoothed=True, cache_dir=cache
+        model, data, smoothing, cache_dir=cache
     )
     if single is not None:
         results["single"], results["single_smoothed"], timing["single"] = _predict_model(
-            single, data, smoothed=True, cache_dir=cache
+            single, data, smoothing, cache_dir=cache
         )
     for other_name, other in (compare or {}).items():
         results[f"compare:{other_name}"], _, timing[other_name] = _predict_model(
-            other, data, smoothed=False, cache_dir=cache
+            other, data, None, cache_dir=cache
         )
     if train_mean is not None:
         mean = train_mean
@@ -319,6 +322,7 @@ def evaluate_methods(
         else METHOD_LABELS[key].format(
             name=name or model.name,
             single=single_name or (single.name if single is not None else "single"),
+            alpha=smoothing,
         )
         for key in results
     }
@@ -327,7 +331,8 @@ def evaluate_methods(
         "data": str(data),
         **(sources or {}),
         "training_mean": None if train_mean is None else train_mean.to_dict(),
-        "smoothing_alpha": SMOOTHING_ALPHA,
+        "smoothing_alpha": smoothing,
+        "smoothing": "exponential, warm-started (horizon.smoothing.exponential_smoothing)",
         "vp_failures": vp_failures,
         "ms_per_frame": timing,
         "labels": labels,
@@ -356,6 +361,7 @@ def evaluate_methods(
 def evaluate(args: argparse.Namespace) -> dict[str, Any]:
     """``horizon evaluate`` with parsed arguments: load the model files, then
     :func:`evaluate_methods`."""
+    smoothing_weight(args.smoothing, 0)  # a bad --smoothing fails before any model runs
     model = load_predictor(args.model)
     single = load_predictor(args.single) if args.single else None
     compare: dict[str, Predictor] = {}
@@ -379,6 +385,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         sources={"model": str(args.model), "single": str(args.single) if args.single else None},
         cache_dir=args.prediction_cache,
         compare=compare,
+        smoothing=args.smoothing,
     )
 
 
@@ -528,6 +535,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=[],
         metavar="NAME=PATH",
         help="further model files (.pt or .onnx), one table row each (e.g. an earlier default)",
+    )
+    parser.add_argument(
+        "--smoothing",
+        type=float,
+        default=DEFAULT_SMOOTHING,
+        help="alpha of the smoothed rows: the newest frame's weight once the average is 1/alpha "
+        "frames long (warm-started exponential smoothing; 1 = off)",
     )
     parser.add_argument("--threads", type=int, default=0, help="torch threads (0: default)")
     return parser

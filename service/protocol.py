@@ -23,7 +23,13 @@ from service.stream import HorizonEstimate
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
 StreamId = Annotated[str, Field(min_length=1, max_length=128, pattern=r"^[A-Za-z0-9._:-]+$")]
 Smoothing = Annotated[
-    float, Field(gt=0.0, le=1.0, description="exponential smoothing alpha; 1 = off")
+    float,
+    Field(
+        gt=0.0,
+        le=1.0,
+        description="smoothing alpha: the newest frame's weight once the warm-started exponential "
+        "average is 1/alpha frames long; 1 = off",
+    ),
 ]
 
 

@@ -8,6 +8,8 @@ from typing import Annotated, Literal
 from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
+from horizon.smoothing import DEFAULT_SMOOTHING
+
 DropPolicy = Literal["latest", "none"]
 
 MIB = 1024 * 1024
@@ -65,7 +67,11 @@ class Settings(BaseSettings):
 
     # -- streams ----------------------------------------------------------------------------------
     smoothing: float = Field(
-        default=0.5, gt=0.0, le=1.0, description="default exponential smoothing alpha"
+        default=DEFAULT_SMOOTHING,
+        gt=0.0,
+        le=1.0,
+        description="default smoothing alpha of a stream: the newest frame's weight once the "
+        "warm-started average is 1/alpha frames long (horizon.smoothing.exponential_smoothing)",
     )
     drop_policy: DropPolicy = "latest"
     max_in_flight: int = Field(

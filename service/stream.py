@@ -9,10 +9,14 @@ Definitions (conventions of :mod:`horizon.geometry`):
   dropped or fail to decode, and continue across a resume.
 * **Raw horizon**: the model's line in its input image, mapped back exactly into the sent image with
   ``fit.inverse(Horizon.from_normalized(omega, theta, input_width, input_height))``.
-* **Smoothing**: an exponential moving average of the raw line's normalised form *in the sent image*,
-  ``offset = (y_centre - H/2) / H`` and ``slope`` (radians): ``s_t = a x_t + (1 - a) s_(t-1)``,
-  ``s_0 = x_0``, with ``a`` = ``smoothing`` (1.0 = off). Normalising by the image height keeps the
-  average meaningful if a stream changes resolution. ``reset`` clears it with the recurrent state.
+* **Smoothing**: a warm-started exponential moving average of the raw line's normalised form *in
+  the sent image*, ``offset = (y_centre - H/2) / H`` and ``slope`` (radians):
+  ``s_t = w_t x_t + (1 - w_t) s_(t-1)``, ``s_0 = x_0``, ``w_t = max(a, 1 / (t + 1))`` with ``a`` =
+  ``smoothing`` (1.0 = off; default :data:`horizon.smoothing.DEFAULT_SMOOTHING`, chosen on real
+  validation video): a running mean of the frames since the start until it is ``1 / a`` frames long,
+  then the exponential average (:func:`horizon.smoothing.smoothing_weight`, the same weights as
+  ``horizon evaluate``'s smoothed rows). Normalising by the image height keeps the average
+  meaningful if a stream changes resolution. ``reset`` restarts it with the recurrent state.
 * **Pose** comes from the smoothed line and the stream's intrinsics; without intrinsics the default is
   ``Intrinsics.default_for(W, H)``: square pixels, principal point at the image centre, 60 degrees
   horizontal field of view.
@@ -34,6 +38,7 @@ from horizon.geometry import (
     Pose,
     up_from_horizon,
 )
+from horizon.smoothing import DEFAULT_SMOOTHING, smoothing_weight
 from service.engine import Engine, RecurrentState, StepResult, UInt8Image
 from service.settings import DropPolicy
 
@@ -92,7 +97,7 @@ class StreamState:
         stream_id: str,
         resume_token: str,
         initial_state: RecurrentState,
-        smoothing: float = 0.5,
+        smoothing: float = DEFAULT_SMOOTHING,
         intrinsics: Intrinsics | None = None,
         drop_policy: DropPolicy = "latest",
     ) -> None:
@@ -108,6 +113,7 @@ class StreamState:
         self.dropped = 0
         self.errors = 0
         self._smoothed: tuple[float, float] | None = None
+        self._smoothed_frames = 0  # frames in the average since the start or the last reset
 
     # -- counters ---------------------------------------------------------------------------------
     def next_frame(self) -> int:
@@ -127,6 +133,7 @@ class StreamState:
         """Zero the recurrent state and forget the smoothed line (frame numbers continue)."""
         self.recurrent = tuple(a.copy() for a in self._initial)
         self._smoothed = None
+        self._smoothed_frames = 0
 
     def configure(
         self,
@@ -167,7 +174,7 @@ class StreamState:
         if self._smoothed is None:
             smoothed_form = current
         else:
-            a = self.smoothing
+            a = smoothing_weight(self.smoothing, self._smoothed_frames)
             smoothed_form = (
                 a * current[0] + (1.0 - a) * self._smoothed[0],
                 a * current[1] + (1.0 - a) * self._smoothed[1],
@@ -182,6 +189,7 @@ class StreamState:
         # Commit only now: every step above may raise.
         self.recurrent = result.state
         self._smoothed = smoothed_form
+        self._smoothed_frames += 1
         self.frames_processed += 1
         return HorizonEstimate(frame, int(width), int(height), raw, smoothed, up, pose, intrinsics)
 

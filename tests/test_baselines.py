@@ -1,4 +1,4 @@
-"""Baselines: training mean, mount prior, exponential smoothing and the VP detector on OpenCV 5."""
+"""Baselines: training mean, mount prior and the VP detector on OpenCV 5."""
 
 from __future__ import annotations
 
@@ -12,7 +12,6 @@ from horizon.baselines import (
     TrainingMean,
     VanishingPointBaseline,
     VanishingPointError,
-    exponential_smoothing,
     mount_prior,
     zenith_from_vps,
 )
@@ -25,14 +24,6 @@ def _label(y_left: float, y_right: float, width: int = 100, height: int = 50) ->
     return FrameLabel.from_geometry(
         "x.png", Horizon(width, height, y_left, y_right), k, (0, 1, 0), "s", 0, "test"
     )
-
-
-def test_exponential_smoothing_is_causal_and_starts_at_the_first_value() -> None:
-    out = exponential_smoothing([[0.0, 1.0], [1.0, 1.0], [1.0, 3.0]], alpha=0.5)
-    np.testing.assert_allclose(out, [[0.0, 1.0], [0.5, 1.0], [0.75, 2.0]])
-    np.testing.assert_allclose(exponential_smoothing([1.0, 2.0], alpha=1.0), [1.0, 2.0])
-    with pytest.raises(BaselineError):
-        exponential_smoothing([1.0], alpha=0.0)
 
 
 def test_training_mean_is_taken_in_each_labels_own_normalised_form() -> None:

@@ -121,8 +121,33 @@ def test_perfect_model_scores_one_and_the_mount_prior_scores_as_computed_by_hand
     assert mean["mse"] == pytest.approx(0.05**2)
     # Two equal errors: (0,0)-(0.05,0.5), a jump to 1, then flat: (0.0125 + 0.2) / 0.25.
     assert mean["auc_horizon"] == pytest.approx(0.85)
-    # Smoothing the perfect model's (offset, slope) with alpha 0.5 lags by half the step.
+    # Smoothing the perfect model's (offset, slope): the warm start weighs the second frame 1/2 (any
+    # alpha <= 1/2, the default's too), so the smoothed line lags by half the step.
     assert doc["methods"]["model_smoothed"]["mse"] == pytest.approx((0.05**2) / 2)
+
+
+def test_smoothed_rows_use_the_given_alpha_with_a_warm_start(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # Level lines 0.05, 0.15, 0.05, 0.15 image heights below cy. Smoothing the oracle at alpha 0.25
+    # gives running means 0.05, 0.10, 0.0833, 0.10: errors 0, 0.05, 0.0333, 0.05 (a plain
+    # s_0 = x_0 average would give 0, 0.075, 0.01875, 0.0609).
+    errors = [0.05, 0.15, 0.05, 0.15]
+    data = _write_pitch_dataset(tmp_path / "data", [[_pitch_for_error(e) for e in errors]])
+    doc = evaluation.evaluate_methods(
+        str(data), OraclePredictor(data), tmp_path / "a", max_plots=0, smoothing=0.25
+    )
+    expected = (0.0 + 0.05**2 + (0.05 / 1.5) ** 2 + 0.05**2) / 4
+    assert doc["methods"]["model_smoothed"]["mse"] == pytest.approx(expected, rel=1e-6)
+    assert doc["smoothing_alpha"] == 0.25
+    assert doc["labels"]["model_smoothed"] == "oracle + smoothing (α=0.25)"
+    off = evaluation.evaluate_methods(
+        str(data), OraclePredictor(data), tmp_path / "b", max_plots=0, smoothing=1.0
+    )
+    assert off["methods"]["model_smoothed"] == off["methods"]["model"]
+    args = ["--model", "unused.pt", "--data", str(data), "--out", str(tmp_path / "c")]
+    assert evaluation.main([*args, "--smoothing", "0"]) == 1
+    assert "smoothing alpha must be in (0, 1]" in capsys.readouterr().err  # before the model file
 
 
 def test_outputs_table_csv_and_plots(pitch_data: Path, tmp_path: Path) -> None:

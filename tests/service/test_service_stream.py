@@ -44,25 +44,29 @@ def test_state_matters_and_reset_restarts(toy_models: dict[str, Path]) -> None:
     assert after_reset.raw == first[0]
     assert after_reset.smoothed == first[0]  # smoothing restarts too
     assert after_reset.frame == 4  # frame numbers continue
+    # ... and so does its warm start: the next smoothed line is the mean of the two (weight 1/2)
+    second = process_frame(engine, stream, frames[1])
+    mean_offset = (after_reset.raw.offset + second.raw.offset) / 2
+    assert second.smoothed.offset == pytest.approx(mean_offset, abs=1e-12)
 
 
-def test_smoothing_is_an_exponential_average_of_the_normalised_line(
+def test_smoothing_is_a_warm_started_exponential_average_of_the_normalised_line(
     toy_models: dict[str, Path],
 ) -> None:
     engine = Engine(toy_models["temporal"])
-    alpha = 0.3
+    alpha = 0.3  # weights 1, 1/2, 1/3 (the running mean), then 0.3
     stream = _stream(engine, smoothing=alpha)
-    frames, _ = png_frames(5, 1242, 375, seed=3)
+    frames, _ = png_frames(6, 1242, 375, seed=3)
     state: tuple[float, float] | None = None
-    for rgb in frames:
+    for rgb, w in zip(frames, [1.0, 1 / 2, 1 / 3, 0.3, 0.3, 0.3], strict=True):
         estimate = process_frame(engine, stream, rgb)
         x = (estimate.raw.offset, estimate.raw.slope)
         state = (
             x
             if state is None
             else (
-                alpha * x[0] + (1 - alpha) * state[0],
-                alpha * x[1] + (1 - alpha) * state[1],
+                w * x[0] + (1 - w) * state[0],
+                w * x[1] + (1 - w) * state[1],
             )
         )
         expected = Horizon.from_normalized(*state, 1242, 375)

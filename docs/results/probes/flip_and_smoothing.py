@@ -39,7 +39,9 @@ def predictions(model: Predictor, spec: str, cache: Path) -> list[dict]:
         else:
             frames = list(frames)
             raw = model.predict_sequence(iter(frames))
-            mirrored = model.predict_sequence(iter(np.ascontiguousarray(f[:, ::-1]) for f in frames))
+            mirrored = model.predict_sequence(
+                iter(np.ascontiguousarray(f[:, ::-1]) for f in frames)
+            )
             flipped = mirrored * np.array([1.0, -1.0])
             key.parent.mkdir(parents=True, exist_ok=True)
             np.savez(key, raw=raw, flipped=flipped)
@@ -103,6 +105,7 @@ def main() -> None:
             for kind in args.kinds:
                 for warm in (False, True):
                     for ao, at in pairs:
+
                         def values_of(seq, kind=kind, pair=(ao, at), warm=warm):
                             v = seq["raw"]
                             if kind == "flip":
