@@ -92,7 +92,7 @@ def test_binary_first_message_starts_with_defaults(
         second = ws.receive_json()
         raw1 = reference.step(frames[1])
         assert_line(second["horizon"], raw1)
-        # default smoothing 0.5 of the normalised line
+        # the warm start weighs the second frame 1/2 (any default alpha <= 1/2): their mean
         off = 0.5 * (first["horizon"]["offset_px"] + second["horizon"]["offset_px"])
         assert second["smoothed"]["offset_px"] == pytest.approx(off, abs=1e-6)
 
