@@ -42,7 +42,7 @@ def test_settings_from_the_environment(monkeypatch: pytest.MonkeyPatch) -> None:
     defaults = Settings.model_fields
     assert defaults["resume_ttl_s"].default == 30.0
     assert defaults["max_in_flight"].default == 2
-    assert defaults["smoothing"].default == 0.05  # chosen on real validation video
+    assert defaults["smoothing"].default == 0.5
     assert defaults["max_message_bytes"].default == 8 * 1024 * 1024
 
 

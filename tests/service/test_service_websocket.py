@@ -92,7 +92,7 @@ def test_binary_first_message_starts_with_defaults(
         second = ws.receive_json()
         raw1 = reference.step(frames[1])
         assert_line(second["horizon"], raw1)
-        # the warm start weighs the second frame 1/2 (any default alpha <= 1/2): their mean
+        # the second frame weighs max(alpha, 1/2) = 1/2 at the default alpha 0.5: their mean
         off = 0.5 * (first["horizon"]["offset_px"] + second["horizon"]["offset_px"])
         assert second["smoothed"]["offset_px"] == pytest.approx(off, abs=1e-6)
 
