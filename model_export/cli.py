@@ -120,6 +120,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="activation ranges from the extremes, the 0.001-99.999th percentiles, or try both (auto)",
     )
     parser.add_argument(
+        "--int8-fp32-first",
+        type=int,
+        nargs="+",
+        default=[0],
+        metavar="N",
+        help="also keep the first N convolutions fp32 (the stem and early blocks); several values "
+        "are each tried, like the scopes (default: 0)",
+    )
+    parser.add_argument(
         "--eval-frames",
         help="labelled frame spec to measure int8's AUC change on (default: the calibration spec)",
     )
@@ -194,13 +203,25 @@ def _int8(args: argparse.Namespace, model: Any, report: dict[str, Any]) -> bool:
     methods = (
         ["minmax", "percentile"] if args.int8_calibration == "auto" else [args.int8_calibration]
     )
-    tries = [(scope, method) for scope in scopes for method in methods]
+    tries = [
+        (scope, method, first)
+        for scope in scopes
+        for method in methods
+        for first in dict.fromkeys(args.int8_fp32_first)
+    ]
     threads = args.threads or None
     candidates: dict[str, dict[str, Any]] = {}
-    for scope, method in tries:
-        name = f"{scope}+{method}"
+    for scope, method, first in tries:
+        name = f"{scope}+{method}" + (f"+fp32first{first}" if first else "")
         path = int8_path.with_name(f"{int8_path.stem}.{name}.onnx") if len(tries) > 1 else int8_path
-        info = quantize_int8(args.out, path, calibration, scope=scope, calibration_method=method)
+        info = quantize_int8(
+            args.out,
+            path,
+            calibration,
+            scope=scope,
+            calibration_method=method,
+            keep_first_convs=first,
+        )
         comparison = compare_precision(args.out, path, evaluation)
         print(
             f"int8 ({name}): {info.excluded_nodes} nodes kept fp32, calibrated on "

@@ -7,7 +7,11 @@ state ranges the quantiser sees are the ones the engine will feed.
 
 ``scope="backbone"`` quantises only the feed-forward part: every node that depends on a state
 input (the ConvLSTMs, pooling and head) stays fp32, found from the graph rather than from layer names,
-so it holds for any preset. ``scope="all"`` quantises the recurrent part too. Which is faster depends
+so it holds for any preset. ``scope="all"`` quantises the recurrent part too. ``keep_first_convs=N``
+also leaves the first N convolutions of the graph (the stem and the first blocks, at the highest
+resolution) in fp32: on the session-12 default, int8 of everything lost 4.71 AUC points on the
+validation frames and int8 of everything but the first 16 convolutions 0.33
+(``docs/results/probes/int8_exclude.py``). Which is faster depends
 on the model (int8 made a small ConvLSTM *slower* in /work/shared/STACK.md, while the 128-channel
 ConvLSTMs of the presets gained; see docs/engine.md), so ``horizon export --int8`` measures both.
 """
@@ -72,6 +76,7 @@ class QuantizationInfo:
     calibration_sources: tuple[str, ...]
     excluded_nodes: int
     quantized_nodes: int
+    fp32_first_convs: int = 0
 
     def to_dict(self) -> dict[str, object]:
         return {
@@ -84,6 +89,7 @@ class QuantizationInfo:
             "calibration_sources": list(self.calibration_sources),
             "excluded_nodes": self.excluded_nodes,
             "quantized_nodes": self.quantized_nodes,
+            "fp32_first_convs": self.fp32_first_convs,
         }
 
 
@@ -140,6 +146,11 @@ def recurrent_nodes(graph: onnx.GraphProto, state_inputs: list[str]) -> list[str
     return names
 
 
+def first_convs(graph: onnx.GraphProto, count: int) -> list[str]:
+    """Names of the first ``count`` Conv nodes in graph order (fewer if the graph has fewer)."""
+    return [n.name for n in graph.node if n.op_type == "Conv"][:count]
+
+
 def _name_nodes(proto: onnx.ModelProto) -> None:
     """Give every unnamed node a unique name (the quantiser's exclusion list works by name)."""
     used = {n.name for n in proto.graph.node if n.name}
@@ -159,6 +170,7 @@ def quantize_int8(
     *,
     scope: str = "backbone",
     calibration_method: str = "minmax",
+    keep_first_convs: int = 0,
 ) -> QuantizationInfo:
     """Write a static-QDQ int8 copy of ``fp32_path`` to ``out_path``, calibrated on ``calibration``.
 
@@ -169,6 +181,7 @@ def quantize_int8(
         calibration: frames at the model's input size, in sequences.
         scope: ``"backbone"`` (leave the recurrent part fp32) or ``"all"``.
         calibration_method: ``"minmax"`` or ``"percentile"`` (see :data:`CALIBRATIONS`).
+        keep_first_convs: leave the first this many Conv nodes (graph order) in fp32 as well.
 
     Raises:
         QuantizationError: for an unknown scope or method, no frames, or a failed quantisation.
@@ -181,6 +194,8 @@ def quantize_int8(
         )
     if len(calibration) == 0:
         raise QuantizationError("no calibration frames")
+    if keep_first_convs < 0:
+        raise QuantizationError(f"keep_first_convs must be >= 0, got {keep_first_convs}")
     source = onnx.load(os.fspath(fp32_path))
     metadata = get_metadata(source)
     if calibration.frames.shape[1:] != (metadata.input_height, metadata.input_width, 3):
@@ -199,6 +214,8 @@ def quantize_int8(
         excluded: list[str] = []
         if scope == "backbone":
             excluded = recurrent_nodes(proto.graph, [s.input for s in metadata.states])
+        early = first_convs(proto.graph, keep_first_convs)
+        excluded = list(dict.fromkeys(early + excluded))
         reader = SequenceCalibrationReader(
             fp32_path,
             calibration,
@@ -233,6 +250,7 @@ def quantize_int8(
         calibration_sources=tuple(calibration.sources),
         excluded_nodes=len(excluded),
         quantized_nodes=quantized_nodes,
+        fp32_first_convs=len(early),
     )
     training = dict(metadata.training)
     training["quantization"] = info.to_dict()

@@ -109,6 +109,23 @@ def test_int8_without_labels_is_not_shipped(
     assert not (tmp_path / "tiny_int8.onnx").exists()
 
 
+def test_each_fp32_first_count_is_a_candidate(
+    tiny_checkpoint: None, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "tiny.onnx"
+    status = cli.main(
+        ["--checkpoint", "x.pt", "--out", str(out), "--int8", "--int8-scope", "all",
+         "--int8-calibration", "minmax", "--int8-fp32-first", "0", "2", "--calibration", "synth:6",
+         "--eval-frames", "synth:4", "--keep-int8"]
+    )  # fmt: skip
+    assert status == 0
+    candidates = json.loads((tmp_path / "tiny.export.json").read_text())["int8"]["candidates"]
+    assert set(candidates) == {"all+minmax", "all+minmax+fp32first2"}
+    assert candidates["all+minmax+fp32first2"]["quantization"]["fp32_first_convs"] == 2
+    assert candidates["all+minmax"]["quantization"]["fp32_first_convs"] == 0
+    assert "int8 (all+minmax+fp32first2)" in capsys.readouterr().out
+
+
 def test_errors_are_reported_not_raised(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     status = cli.main(
         ["--checkpoint", str(tmp_path / "missing.pt"), "--out", str(tmp_path / "m.onnx")]

@@ -165,3 +165,20 @@ def test_a_capped_calibration_keeps_spread_frames_with_their_own_sequence_state(
     states = [[v for k, v in feed.items() if k.startswith("h_in")] for feed in kept if feed]
     assert any(np.abs(v).max() > 0 for v in states[1])  # frame 6: mid-sequence, state built up
     assert all(np.abs(v).max() == 0 for v in states[2])  # frame 12 starts the second sequence
+
+
+def test_the_first_convolutions_can_stay_fp32(
+    temporal_onnx: Path, calibration: FrameSet, tmp_path: Path
+) -> None:
+    info = quantize_int8(
+        temporal_onnx, tmp_path / "early.onnx", calibration, scope="all", keep_first_convs=2
+    )
+    assert (info.fp32_first_convs, info.excluded_nodes) == (2, 2)
+    assert read_metadata(tmp_path / "early.onnx").training["quantization"]["fp32_first_convs"] == 2
+    proto = onnx.load(str(tmp_path / "early.onnx"))
+    dequantized = {o for n in proto.graph.node if n.op_type == "DequantizeLinear" for o in n.output}
+    convs = [n for n in proto.graph.node if n.op_type == "Conv"]
+    # the first two read fp32 tensors (no DequantizeLinear feeds them), the third reads int8 data
+    assert [any(i in dequantized for i in c.input) for c in convs[:3]] == [False, False, True]
+    with pytest.raises(QuantizationError, match="keep_first_convs"):
+        quantize_int8(temporal_onnx, tmp_path / "x.onnx", calibration, keep_first_convs=-1)

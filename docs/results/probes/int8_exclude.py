@@ -4,7 +4,7 @@ chosen group of nodes, then compare with fp32 on labelled validation frames (as 
 
 Groups: ``none`` (scope "all"), ``depthwise`` (every grouped Conv), ``first:N`` (the first N Convs:
 the stem and early blocks), ``last:N`` (the last N Convs before the first state-consuming node: the
-trunk's end and the reduction), ``recurrent`` (scope "backbone").
+trunk's end and the reduction), ``recurrent`` (scope "backbone"); ``A+B`` is the union of two groups.
 
 Usage: python docs/results/probes/int8_exclude.py MODEL.onnx --calibration SPEC --eval-frames SPEC
     --groups none depthwise first:8 last:4 [--out runs/probe/int8]
@@ -35,6 +35,9 @@ from model_export.quantize import (
 
 
 def group_nodes(graph: onnx.GraphProto, group: str, states: list[str]) -> list[str]:
+    if "+" in group:  # a union, e.g. first:6+recurrent
+        names = [n for part in group.split("+") for n in group_nodes(graph, part, states)]
+        return list(dict.fromkeys(names))
     convs = [n for n in graph.node if n.op_type == "Conv"]
     recurrent = recurrent_nodes(graph, states)
     if group == "none":
@@ -42,11 +45,7 @@ def group_nodes(graph: onnx.GraphProto, group: str, states: list[str]) -> list[s
     if group == "recurrent":
         return recurrent
     if group == "depthwise":
-        return [
-            n.name
-            for n in convs
-            if any(a.name == "group" and a.i > 1 for a in n.attribute)
-        ]
+        return [n.name for n in convs if any(a.name == "group" and a.i > 1 for a in n.attribute)]
     kind, _, count = group.partition(":")
     if kind == "first":
         return [n.name for n in convs[: int(count)]]
@@ -96,7 +95,7 @@ def main() -> None:
         reader = SequenceCalibrationReader(args.model, calibration)
         for group in args.groups:
             excluded = group_nodes(proto.graph, group, states)
-            out = os.path.join(args.out, f"int8_{group.replace(':', '')}.onnx")
+            out = os.path.join(args.out, f"int8_{group.replace(':', '').replace('+', '_')}.onnx")
             reader.rewind()
             quantize_static(
                 prepared,
