@@ -38,6 +38,13 @@ RULE_SETS = {
         "data_cache/odometry/paper/odometry_04_image_2",
         "data_cache/odometry04_remount12_paper",
     ),
+    # stage 18: fresh draws of stage 11's re-mounts (seeds 213 and 204) that no selection had read
+    "stage18": (
+        "data_cache/kitti/paper/2011_09_26_drive_0013",
+        "data_cache/kitti0013_remount8b_paper",
+        "data_cache/odometry/paper/odometry_04_image_2",
+        "data_cache/odometry04_remount12b_paper",
+    ),
 }
 REAL = RULE_SETS["stage9"]
 SYNTHETIC = "data_cache/synth_val"
@@ -48,6 +55,8 @@ SHORT = {
     "data_cache/odometry/paper/odometry_04_image_2": "04",
     "data_cache/odometry04_remount_paper": "04 re-m.",
     "data_cache/odometry04_remount12_paper": "04 re-m. x12",
+    "data_cache/kitti0013_remount8b_paper": "0013 re-m. x8 (b)",
+    "data_cache/odometry04_remount12b_paper": "04 re-m. x12 (b)",
     SYNTHETIC: "synth",
 }
 
@@ -242,7 +251,8 @@ def main() -> None:
         "--sets",
         choices=sorted(RULE_SETS),
         default="stage9",
-        help="the rule's real validation sets (stage11: the wider re-mounts; score the candidates "
+        help="the rule's real validation sets (stage11: the wider re-mounts; stage18: their fresh "
+        "draws; score the candidates "
         "and the incumbent on them first)",
     )
     parser.add_argument(
