@@ -27,7 +27,8 @@ FROM ${PYTHON_IMAGE} AS runtime
 RUN useradd --create-home --uid 10001 --shell /usr/sbin/nologin horizon
 COPY --from=build /opt/horizon /opt/horizon
 COPY models/default.onnx /opt/models/default.onnx
-# No int8 copy: none of the current default's int8 candidates qualified at export (models/MODEL_CARD.md).
+# The int8 copy (models/default_int8.onnx) is not in the image: it is only ~1.1x faster than fp32 at
+# batch 8 (models/MODEL_CARD.md, session 12); COPY it and set HORIZON_MODEL to serve it.
 ENV PATH=/opt/horizon/bin:$PATH \
     PYTHONUNBUFFERED=1 \
     HORIZON_MODEL=/opt/models/default.onnx \

@@ -2,7 +2,8 @@
 # Exports the checkpoints the selection rule picked (docs/results/campaign.md) to OUT/default.onnx
 # (+ int8 copy, calibrated on training frames and qualified on the validation frames, never on test
 # frames) and OUT/single.onnx; OUT defaults to models/, the shipped files. Parity is checked on KITTI
-# frames with the state fed back.
+# frames with the state fed back. int8 keeps the first 16 or 24 convolutions fp32 (session 12: int8
+# of everything lost 4.71 points on the validation frames; docs/results/probes/int8_exclude.py).
 #   DEFAULT=runs/campaign/default_s5/best.pt SINGLE=runs/campaign/twin_s5/best.pt [OUT=dir] \
 #     [STAGE=s4|s5] docs/results/export_campaign.sh   (STAGE picks the calibration and
 #     qualification frames; default s5)
@@ -26,5 +27,6 @@ case ${STAGE:-s5} in
 esac
 mkdir -p "$OUT"
 .venv/bin/horizon export --checkpoint "$DEFAULT" --out "$OUT/default.onnx" --verify \
-    --int8 --calibration "$CALIBRATION" --eval-frames "$VALIDATION" --threads 2
+    --int8 --int8-calibration minmax --int8-fp32-first 16 24 \
+    --calibration "$CALIBRATION" --eval-frames "$VALIDATION" --threads 2
 .venv/bin/horizon export --checkpoint "$SINGLE" --out "$OUT/single.onnx" --verify --threads 2

@@ -47,6 +47,9 @@ def group_nodes(graph: onnx.GraphProto, group: str, states: list[str]) -> list[s
     if group == "depthwise":
         return [n.name for n in convs if any(a.name == "group" and a.i > 1 for a in n.attribute)]
     kind, _, count = group.partition(":")
+    if kind == "convs":  # convs:A-B, the Convs with 0-based graph-order index A <= i < B
+        start, _, stop = count.partition("-")
+        return [n.name for n in convs[int(start) : int(stop)]]
     if kind == "first":
         return [n.name for n in convs[: int(count)]]
     if kind == "last":
