@@ -466,7 +466,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         default=[],
         help="NAME:KEY=VALUE,KEY=VALUE: one more server with these settings on top of --env; "
         "the variants' servers run side by side and take turns at each stream count; the key "
-        "CHECKOUT=DIR runs that variant's service from another checkout (a before/after run)",
+        "CHECKOUT=DIR runs that variant's service from another checkout (a before/after run), "
+        "MODEL=PATH serves another model file (e.g. the int8 copy)",
     )
     parser.add_argument("--no-engine", action="store_true", help="skip the engine timing")
     parser.add_argument("--json", type=Path)
@@ -568,9 +569,10 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                 log = REPO / "runs" / "load" / f"server-{os.getpid()}-{name or 'default'}.log"
                 settings = dict(settings)
                 checkout = settings.pop("CHECKOUT", None)
+                model = Path(settings.pop("MODEL", args.model)).resolve()
                 service = stack.enter_context(
                     ServiceProcess(
-                        args.model.resolve(),
+                        model,
                         settings,
                         log_path=log,
                         threads=args.threads,

@@ -4,8 +4,8 @@
   (``horizon/cli.py``) names the verbs' modules as strings and imports one only when its verb runs;
   it is the only place in ``horizon/`` that names them.
 * ``service/`` (the product) imports no torch, no ``clients``, and from ``horizon`` only the numpy
-  core: :data:`NUMPY_CORE` (geometry, imaging, model metadata, metrics, label files), which itself
-  imports nothing else from ``horizon``.
+  core: :data:`NUMPY_CORE` (geometry, imaging, model metadata, metrics, smoothing, label files),
+  which itself imports nothing else from ``horizon``.
 * ``clients/`` import no torch and from ``horizon`` only the numpy core; the demo
   (``clients/demo.py``, the program above everything) may also use the data builders
   (``horizon.data``: the synthetic renderer, KITTI) and start the service (``service.process``).
@@ -33,6 +33,7 @@ NUMPY_CORE = frozenset(
         "horizon.imaging",
         "horizon.model_metadata",
         "horizon.metrics",
+        "horizon.smoothing",
         "horizon.data",
         "horizon.data.labels",
     }
