@@ -12,11 +12,11 @@ Definitions (conventions of :mod:`horizon.geometry`):
 * **Smoothing**: a warm-started exponential moving average of the raw line's normalised form *in
   the sent image*, ``offset = (y_centre - H/2) / H`` and ``slope`` (radians):
   ``s_t = w_t x_t + (1 - w_t) s_(t-1)``, ``s_0 = x_0``, ``w_t = max(a, 1 / (t + 1))`` with ``a`` =
-  ``smoothing`` (1.0 = off; default :data:`horizon.smoothing.DEFAULT_SMOOTHING`, chosen on real
-  validation video): a running mean of the frames since the start until it is ``1 / a`` frames long,
-  then the exponential average (:func:`horizon.smoothing.smoothing_weight`, the same weights as
-  ``horizon evaluate``'s smoothed rows). Normalising by the image height keeps the average
-  meaningful if a stream changes resolution. ``reset`` restarts it with the recurrent state.
+  ``smoothing`` (1.0 = off; default :data:`horizon.smoothing.DEFAULT_SMOOTHING`): a running mean
+  of the frames since the start until it is ``1 / a`` frames long, then the exponential average
+  (:func:`horizon.smoothing.smoothing_weight`, the same weights as ``horizon evaluate``'s smoothed
+  rows). Normalising by the image height keeps the average meaningful if a stream changes
+  resolution. ``reset`` restarts it with the recurrent state.
 * **Pose** comes from the smoothed line and the stream's intrinsics; without intrinsics the default is
   ``Intrinsics.default_for(W, H)``: square pixels, principal point at the image centre, 60 degrees
   horizontal field of view.

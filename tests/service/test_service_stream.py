@@ -34,7 +34,7 @@ def test_stream_equals_model_stepped_by_hand(toy_models: dict[str, Path]) -> Non
 
 def test_state_matters_and_reset_restarts(toy_models: dict[str, Path]) -> None:
     engine = Engine(toy_models["temporal"])
-    stream = _stream(engine)
+    stream = _stream(engine, smoothing=0.2)  # below 1/2, so the warm start shows
     frames, _ = png_frames(3, 320, 240, seed=2)
     first = [process_frame(engine, stream, f).raw for f in frames]
     again = process_frame(engine, stream, frames[0]).raw
@@ -44,7 +44,8 @@ def test_state_matters_and_reset_restarts(toy_models: dict[str, Path]) -> None:
     assert after_reset.raw == first[0]
     assert after_reset.smoothed == first[0]  # smoothing restarts too
     assert after_reset.frame == 4  # frame numbers continue
-    # ... and so does its warm start: the next smoothed line is the mean of the two (weight 1/2)
+    # ... and so does its warm start: the next smoothed line is the mean of the two (weight 1/2,
+    # where a count carried over from before the reset would give max(0.2, 1/5) = 0.2)
     second = process_frame(engine, stream, frames[1])
     mean_offset = (after_reset.raw.offset + second.raw.offset) / 2
     assert second.smoothed.offset == pytest.approx(mean_offset, abs=1e-12)
