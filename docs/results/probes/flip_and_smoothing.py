@@ -2,8 +2,10 @@
 
 For each model file and set, every sequence is run whole twice (state carried): as recorded and
 mirrored left-right (the network input flipped; the mirrored line has the same offset and the
-negated slope). Predictions are cached in ``--cache`` so variants are cheap. Variants scored:
-raw, flip-averaged, and either one smoothed exponentially at each ``--alphas`` value.
+negated slope). Predictions are cached in ``--cache``/NAME (keyed by the model's NAME, not its file:
+clear it when a file changes) so variants are cheap. Variants scored: raw and flip-averaged
+(``--kinds``), each smoothed exponentially, plain and warm-started, at each ``--alphas`` value
+(``--split``: every pair of offset and slope alphas).
 
 Usage: python docs/results/probes/flip_and_smoothing.py --models NAME=PATH ... --sets SPEC ...
 """
@@ -11,6 +13,7 @@ Usage: python docs/results/probes/flip_and_smoothing.py --models NAME=PATH ... -
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 from pathlib import Path
 
@@ -32,7 +35,7 @@ def predictions(model: Predictor, spec: str, cache: Path) -> list[dict]:
     for sequence, frames, fits in _iter_sequences(
         spec, model.input_width, model.input_height, model.fit, model.pad_value
     ):
-        key = cache / f"{abs(hash((spec, sequence.name))) % 10**12}.npz"
+        key = cache / f"{hashlib.sha1(f'{spec}|{sequence.name}'.encode()).hexdigest()[:16]}.npz"
         if key.is_file():
             with np.load(key) as z:
                 raw, flipped = z["raw"], z["flipped"]
