@@ -40,6 +40,11 @@ $H rotate --src data_cache/kitti/paper/2011_09_26_drive_0013 \
     --out data_cache/kitti0013_remount8b_paper --mode remount --seed 213 --copies 8
 $H rotate --src data_cache/odometry/paper/odometry_04_image_2 \
     --out data_cache/odometry04_remount12b_paper --mode remount --seed 204 --copies 12
+# moving-camera copies of the validation drives (the training trajectories): a smoother's validation
+$H rotate --src data_cache/kitti/paper/2011_09_26_drive_0013 \
+    --out data_cache/kitti0013_moving4_paper --mode sequence --seed 313 --copies 4
+$H rotate --src data_cache/odometry/paper/odometry_04_image_2 \
+    --out data_cache/odometry04_moving6_paper --mode sequence --seed 304 --copies 6
 # synthetic drives: training, validation (a few sequences) and test, disjoint seeds; textures from
 # the training drives only
 TEX="$S/yud/YorkUrbanDB $S/kitti_raw/2011_09_26/2011_09_26_drive_0009_sync/image_02/data"
