@@ -4,7 +4,7 @@ For each model file and set, every sequence is run whole twice (state carried): 
 mirrored left-right (the network input flipped; the mirrored line has the same offset and the
 negated slope). Predictions are cached in ``--cache``/NAME (keyed by the model's NAME, not its file:
 clear it when a file changes) so variants are cheap. Variants scored: raw and flip-averaged
-(``--kinds``), each smoothed exponentially, plain and warm-started, at each ``--alphas`` value
+(``--kinds``; ``const``, the level centre line, whose A_TV is the truth's own motion), each smoothed exponentially, plain and warm-started, at each ``--alphas`` value
 (``--split``: every pair of offset and slope alphas).
 
 Usage: python docs/results/probes/flip_and_smoothing.py --models NAME=PATH ... --sets SPEC ...
@@ -111,6 +111,8 @@ def main() -> None:
 
                         def values_of(seq, kind=kind, pair=(ao, at), warm=warm):
                             v = seq["raw"]
+                            if kind == "const":  # a fixed line: its A_TV is the truth's motion
+                                v = np.zeros_like(v)
                             if kind == "flip":
                                 v = 0.5 * (seq["raw"] + seq["flipped"])
                             return smooth(v, pair, warm)
@@ -120,7 +122,9 @@ def main() -> None:
                         rows[f"{kind} {tag} ao={ao:g} at={at:g}"] = {"auc": auc, "atv": atv}
             report[name][spec] = rows
             if not args.split:
-                line = "  ".join(f"{k} {v['auc']:.2f}" for k, v in rows.items())
+                line = "  ".join(
+                    f"{k} {v['auc']:.2f}/{1e3 * v['atv']:.2f}" for k, v in rows.items()
+                )
                 print(f"{name} {spec}: {line}", flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps(report, indent=1))
