@@ -55,7 +55,7 @@ from horizon.metrics import (
     pose_auc,
 )
 from horizon.predictors import Predictor, load_predictor
-from horizon.smoothing import DEFAULT_SMOOTHING, exponential_smoothing, smoothing_weight
+from horizon.smoothing import DEFAULT_SMOOTHING, check_alpha, exponential_smoothing
 
 FloatArray = npt.NDArray[np.float64]
 METHOD_LABELS = {
@@ -361,7 +361,7 @@ def evaluate_methods(
 def evaluate(args: argparse.Namespace) -> dict[str, Any]:
     """``horizon evaluate`` with parsed arguments: load the model files, then
     :func:`evaluate_methods`."""
-    smoothing_weight(args.smoothing, 0)  # a bad --smoothing fails before any model runs
+    check_alpha(args.smoothing)  # a bad --smoothing fails before any model loads
     model = load_predictor(args.model)
     single = load_predictor(args.single) if args.single else None
     compare: dict[str, Predictor] = {}

@@ -24,6 +24,13 @@ class SmoothingError(ValueError):
     """A smoothing alpha outside ``(0, 1]`` or a negative frame count."""
 
 
+def check_alpha(alpha: float) -> float:
+    """``alpha`` as a float if it lies in ``(0, 1]`` (1 = no smoothing), else :class:`SmoothingError`."""
+    if not (math.isfinite(alpha) and 0.0 < alpha <= 1.0):
+        raise SmoothingError(f"smoothing alpha must be in (0, 1] (1 = off), got {alpha}")
+    return float(alpha)
+
+
 def smoothing_weight(alpha: float, seen: int) -> float:
     """Weight of the newest value after ``seen`` earlier ones: ``max(alpha, 1 / (seen + 1))``.
 
@@ -31,8 +38,7 @@ def smoothing_weight(alpha: float, seen: int) -> float:
     random-walk Kalman filter started from no knowledge), so no single early frame dominates; for
     ``alpha >= 0.5`` it is the textbook ``s_0 = x_0``, ``s_t = a x_t + (1 - a) s_(t-1)``.
     """
-    if not (math.isfinite(alpha) and 0.0 < alpha <= 1.0):
-        raise SmoothingError(f"smoothing alpha must be in (0, 1], got {alpha}")
+    check_alpha(alpha)
     if seen < 0:
         raise SmoothingError(f"seen must be >= 0, got {seen}")
     return max(alpha, 1.0 / (seen + 1))
@@ -49,7 +55,7 @@ def exponential_smoothing(values: npt.ArrayLike, alpha: float = DEFAULT_SMOOTHIN
     Returns:
         Array of the same shape, float64.
     """
-    smoothing_weight(alpha, 0)  # validates alpha
+    check_alpha(alpha)
     x = np.asarray(values, dtype=np.float64)
     out = np.empty_like(x)
     for t in range(x.shape[0]):

@@ -10,8 +10,8 @@ input (the ConvLSTMs, pooling and head) stays fp32, found from the graph rather 
 so it holds for any preset. ``scope="all"`` quantises the recurrent part too. ``keep_first_convs=N``
 also leaves the first N convolutions of the graph (the stem and the first blocks, at the highest
 resolution) in fp32: on the session-12 default, int8 of everything lost 4.71 AUC points on the
-validation frames and int8 of everything but the first 16 convolutions 0.33
-(``docs/results/probes/int8_exclude.py``). Which is faster depends
+validation frames and int8 of everything but the first 16 convolutions 0.20-0.33. ``keep_fp32``
+takes any other choice of nodes (``docs/results/probes/int8_exclude.py`` measures groups of them). Which is faster depends
 on the model (int8 made a small ConvLSTM *slower* in /work/shared/STACK.md, while the 128-channel
 ConvLSTMs of the presets gained; see docs/engine.md), so ``horizon export --int8`` measures both.
 """
@@ -21,7 +21,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -171,6 +171,7 @@ def quantize_int8(
     scope: str = "backbone",
     calibration_method: str = "minmax",
     keep_first_convs: int = 0,
+    keep_fp32: Callable[[onnx.GraphProto], Iterable[str]] | None = None,
 ) -> QuantizationInfo:
     """Write a static-QDQ int8 copy of ``fp32_path`` to ``out_path``, calibrated on ``calibration``.
 
@@ -182,6 +183,7 @@ def quantize_int8(
         scope: ``"backbone"`` (leave the recurrent part fp32) or ``"all"``.
         calibration_method: ``"minmax"`` or ``"percentile"`` (see :data:`CALIBRATIONS`).
         keep_first_convs: leave the first this many Conv nodes (graph order) in fp32 as well.
+        keep_fp32: names more nodes to leave in fp32, given the graph with every node named.
 
     Raises:
         QuantizationError: for an unknown scope or method, no frames, or a failed quantisation.
@@ -215,7 +217,12 @@ def quantize_int8(
         if scope == "backbone":
             excluded = recurrent_nodes(proto.graph, [s.input for s in metadata.states])
         early = first_convs(proto.graph, keep_first_convs)
-        excluded = list(dict.fromkeys(early + excluded))
+        chosen = list(keep_fp32(proto.graph)) if keep_fp32 is not None else []
+        known = {n.name for n in proto.graph.node}
+        unknown = [name for name in chosen if name not in known]
+        if unknown:
+            raise QuantizationError(f"keep_fp32 named nodes the graph does not have: {unknown[:3]}")
+        excluded = list(dict.fromkeys(early + excluded + chosen))
         reader = SequenceCalibrationReader(
             fp32_path,
             calibration,

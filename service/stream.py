@@ -24,7 +24,6 @@ Definitions (conventions of :mod:`horizon.geometry`):
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -38,7 +37,7 @@ from horizon.geometry import (
     Pose,
     up_from_horizon,
 )
-from horizon.smoothing import DEFAULT_SMOOTHING, smoothing_weight
+from horizon.smoothing import DEFAULT_SMOOTHING, check_alpha, smoothing_weight
 from service.engine import Engine, RecurrentState, StepResult, UInt8Image
 from service.settings import DropPolicy
 
@@ -74,12 +73,6 @@ class HorizonEstimate:
     intrinsics: Intrinsics
 
 
-def check_smoothing(value: float) -> float:
-    if not (math.isfinite(value) and 0.0 < value <= 1.0):
-        raise ValueError(f"smoothing must be in (0, 1] (1.0 = off), got {value}")
-    return float(value)
-
-
 class StreamState:
     """Everything one stream carries from frame to frame.
 
@@ -105,7 +98,7 @@ class StreamState:
         self.resume_token = resume_token
         self._initial = tuple(np.array(a, dtype=np.float32) for a in initial_state)
         self.recurrent: RecurrentState = tuple(a.copy() for a in self._initial)
-        self.smoothing = check_smoothing(smoothing)
+        self.smoothing = check_alpha(smoothing)
         self.intrinsics = intrinsics
         self.drop_policy: DropPolicy = drop_policy
         self.frames_received = 0
@@ -143,7 +136,7 @@ class StreamState:
     ) -> None:
         """Change settings for the frames that follow; ``intrinsics=None`` returns to the default."""
         if not isinstance(smoothing, _Unset):
-            self.smoothing = check_smoothing(smoothing)
+            self.smoothing = check_alpha(smoothing)
         if not isinstance(intrinsics, _Unset):
             self.intrinsics = intrinsics
         if not isinstance(drop_policy, _Unset):

@@ -182,3 +182,22 @@ def test_the_first_convolutions_can_stay_fp32(
     assert [any(i in dequantized for i in c.input) for c in convs[:3]] == [False, False, True]
     with pytest.raises(QuantizationError, match="keep_first_convs"):
         quantize_int8(temporal_onnx, tmp_path / "x.onnx", calibration, keep_first_convs=-1)
+
+
+def test_any_chosen_nodes_can_stay_fp32(
+    temporal_onnx: Path, calibration: FrameSet, tmp_path: Path
+) -> None:
+    def last_conv(graph: onnx.GraphProto) -> list[str]:
+        return [n.name for n in graph.node if n.op_type == "Conv"][-1:]
+
+    info = quantize_int8(
+        temporal_onnx, tmp_path / "late.onnx", calibration, scope="all", keep_fp32=last_conv
+    )
+    assert info.excluded_nodes == 1
+    proto = onnx.load(str(tmp_path / "late.onnx"))
+    dequantized = {o for n in proto.graph.node if n.op_type == "DequantizeLinear" for o in n.output}
+    convs = [n for n in proto.graph.node if n.op_type == "Conv"]
+    # its weights stay fp32 (an initializer, not a DequantizeLinear output); the first conv's do not
+    assert [c.input[1] in dequantized for c in (convs[0], convs[-1])] == [True, False]
+    with pytest.raises(QuantizationError, match="does not have"):
+        quantize_int8(temporal_onnx, tmp_path / "x.onnx", calibration, keep_fp32=lambda g: ["nope"])

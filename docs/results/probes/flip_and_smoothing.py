@@ -19,9 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from horizon.evaluation import _iter_sequences
-from horizon.geometry import Horizon, max_horizon_error
-from horizon.metrics import average_total_variation, horizon_auc
+from horizon.evaluation import MethodResult, _iter_sequences, method_metrics
+from horizon.geometry import Horizon
 from horizon.predictors import OnnxPredictor, Predictor, TorchPredictor
 
 
@@ -30,7 +29,7 @@ def load(path: str) -> Predictor:
 
 
 def predictions(model: Predictor, spec: str, cache: Path) -> list[dict]:
-    """Per sequence: raw and mirrored normalized predictions, the fits and the labels' lines."""
+    """Per sequence: raw and mirrored normalized predictions, the fits and the sequence (labels)."""
     out = []
     for sequence, frames, fits in _iter_sequences(
         spec, model.input_width, model.input_height, model.fit, model.pad_value
@@ -48,7 +47,7 @@ def predictions(model: Predictor, spec: str, cache: Path) -> list[dict]:
             flipped = mirrored * np.array([1.0, -1.0])
             key.parent.mkdir(parents=True, exist_ok=True)
             np.savez(key, raw=raw, flipped=flipped)
-        out.append({"raw": raw, "flipped": flipped, "fits": fits, "labels": sequence.labels})
+        out.append({"raw": raw, "flipped": flipped, "fits": fits, "sequence": sequence})
     return out
 
 
@@ -65,23 +64,17 @@ def smooth(values: np.ndarray, alphas: tuple[float, float], warm: bool) -> np.nd
 
 
 def score(model: Predictor, sequences: list[dict], values_of) -> tuple[float, float]:
-    errors, per_sequence = [], []
+    """AUC (%) and A_TV of one variant, by ``horizon evaluate``'s own metrics."""
+    result = MethodResult()
     for seq in sequences:
-        values = values_of(seq)
-        seq_errors = [
-            max_horizon_error(
-                fit.inverse(
-                    Horizon.from_normalized(
-                        float(o), float(s), model.input_width, model.input_height
-                    )
-                ),
-                label.horizon,
+        result.horizons[seq["sequence"].name] = [
+            fit.inverse(
+                Horizon.from_normalized(float(o), float(s), model.input_width, model.input_height)
             )
-            for (o, s), fit, label in zip(values, seq["fits"], seq["labels"], strict=True)
+            for (o, s), fit in zip(values_of(seq), seq["fits"], strict=True)
         ]
-        errors.extend(seq_errors)
-        per_sequence.append(seq_errors)
-    return 100.0 * horizon_auc(errors), average_total_variation(per_sequence)
+    metrics = method_metrics(result, [seq["sequence"] for seq in sequences])
+    return 100.0 * metrics["auc_horizon"], metrics["atv"]
 
 
 def main() -> None:

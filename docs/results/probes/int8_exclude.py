@@ -4,7 +4,8 @@ chosen group of nodes, then compare with fp32 on labelled validation frames (as 
 
 Groups: ``none`` (scope "all"), ``depthwise`` (every grouped Conv), ``first:N`` (the first N Convs:
 the stem and early blocks), ``last:N`` (the last N Convs before the first state-consuming node: the
-trunk's end and the reduction), ``recurrent`` (scope "backbone"); ``A+B`` is the union of two groups.
+trunk's end and the reduction), ``convs:A-B`` (Convs A to B-1 in graph order), ``recurrent`` (what
+scope "backbone" keeps); ``A+B`` is the union of two groups. Files are timed interleaved at the end.
 
 Usage: python docs/results/probes/int8_exclude.py MODEL.onnx --calibration SPEC --eval-frames SPEC
     --groups none depthwise first:8 last:4 [--out runs/probe/int8]
@@ -14,24 +15,14 @@ from __future__ import annotations
 
 import argparse
 import os
-import tempfile
-import time
 from pathlib import Path
 
-import numpy as np
 import onnx
-import onnxruntime as ort
-from onnxruntime.quantization import CalibrationMethod, QuantFormat, QuantType, quantize_static
-from onnxruntime.quantization.shape_inference import quant_pre_process
 
 from model_export.frames import parse_frame_spec
-from model_export.onnx_export import get_metadata, session_inputs, zero_state
-from model_export.quantize import (
-    SequenceCalibrationReader,
-    _name_nodes,
-    compare_precision,
-    recurrent_nodes,
-)
+from model_export.onnx_export import get_metadata
+from model_export.quantize import compare_precision, quantize_int8, recurrent_nodes
+from model_export.speed import OnnxStepper, interleaved_ms_per_frame
 
 
 def group_nodes(graph: onnx.GraphProto, group: str, states: list[str]) -> list[str]:
@@ -58,18 +49,6 @@ def group_nodes(graph: onnx.GraphProto, group: str, states: list[str]) -> list[s
     raise SystemExit(f"unknown group {group}")
 
 
-def speed(path: str, feeds: list[dict[str, np.ndarray]], threads: int = 2) -> float:
-    options = ort.SessionOptions()
-    options.intra_op_num_threads = threads
-    session = ort.InferenceSession(path, options, providers=["CPUExecutionProvider"])
-    for feed in feeds[:3]:
-        session.run(None, feed)
-    start = time.perf_counter()
-    for feed in feeds:
-        session.run(None, feed)
-    return 1000.0 * (time.perf_counter() - start) / len(feeds)
-
-
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("model")
@@ -83,46 +62,33 @@ def main() -> None:
     calibration = parse_frame_spec(args.calibration, *size)
     evaluation = parse_frame_spec(args.eval_frames, *size, seed=1000)
     states = [s.input for s in metadata.states]
-    feeds = [
-        session_inputs(metadata, evaluation.frames[i : i + 1], zero_state(metadata, 1))
-        for i in range(0, len(evaluation), max(1, len(evaluation) // 40))
-    ]
-    print(f"fp32 {speed(args.model, feeds):.1f} ms/frame (batch 1, 2 threads)", flush=True)
     Path(args.out).mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(prefix="int8-probe-") as work:
-        prepared = os.path.join(work, "prepared.onnx")
-        quant_pre_process(args.model, prepared, skip_symbolic_shape=True)
-        proto = onnx.load(prepared)
-        _name_nodes(proto)
-        onnx.save_model(proto, prepared)
-        reader = SequenceCalibrationReader(args.model, calibration)
-        for group in args.groups:
-            excluded = group_nodes(proto.graph, group, states)
-            out = os.path.join(args.out, f"int8_{group.replace(':', '').replace('+', '_')}.onnx")
-            reader.rewind()
-            quantize_static(
-                prepared,
-                out,
-                reader,
-                quant_format=QuantFormat.QDQ,
-                activation_type=QuantType.QUInt8,
-                weight_type=QuantType.QInt8,
-                per_channel=True,
-                calibrate_method=CalibrationMethod.MinMax,
-                nodes_to_exclude=excluded,
-            )
-            # the int8 file keeps the fp32 file's metadata (compare_precision reads the input size)
-            quantized = onnx.load(out)
-            del quantized.metadata_props[:]
-            quantized.metadata_props.extend(onnx.load(args.model).metadata_props)
-            onnx.save_model(quantized, out)
-            c = compare_precision(args.model, out, evaluation)
+    paths = []
+    for group in args.groups:
+        out = os.path.join(args.out, f"int8_{group.replace(':', '').replace('+', '_')}.onnx")
+        info = quantize_int8(
+            args.model,
+            out,
+            calibration,
+            scope="all",
+            keep_fp32=lambda graph, group=group: group_nodes(graph, group, states),
+        )
+        c = compare_precision(args.model, out, evaluation)
+        assert c.auc_fp32 is not None and c.auc_int8 is not None, "the frames need labels"
+        print(
+            f"{group}: {info.excluded_nodes} nodes fp32, calibrated on {info.calibration_frames} "
+            f"frames; on {c.frames} frames AUC {c.auc_fp32:.2f} -> {c.auc_int8:.2f} "
+            f"({c.auc_int8 - c.auc_fp32:+.2f} points), mean L_e vs fp32 {c.mean_le:.4f}",
+            flush=True,
+        )
+        paths.append(out)
+    for batch in (1, 8):  # every file timed in turn, so the machine's load hits them alike
+        fp32_ms, *int8_ms = interleaved_ms_per_frame(
+            [OnnxStepper(p, batch, 2) for p in [args.model, *paths]]
+        )
+        for group, ms in zip(args.groups, int8_ms, strict=True):
             print(
-                f"{group}: {len(excluded)} nodes fp32, calibrated on {len(reader)} frames; on "
-                f"{c.frames} frames AUC {c.auc_fp32:.2f} -> {c.auc_int8:.2f} "
-                f"({c.auc_int8 - c.auc_fp32:+.2f} points), mean L_e vs fp32 {c.mean_le:.4f}; "
-                f"{speed(out, feeds):.1f} ms/frame",
-                flush=True,
+                f"batch {batch}: fp32 {fp32_ms:.1f} ms/frame, {group} {ms:.1f} (x{fp32_ms / ms:.2f})"
             )
 
 
