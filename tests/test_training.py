@@ -214,6 +214,28 @@ def test_init_from_starts_a_second_stage_from_the_weights_with_a_fresh_schedule(
         training.main(wider)
 
 
+def test_init_from_may_fine_tune_at_another_input_shape_with_the_same_weights(
+    tiny: Path, tmp_path: Path
+) -> None:
+    first = tmp_path / "stage1"
+    assert training.main(_argv(tiny, first, "--max-steps", "1")) == 0
+    second = tmp_path / "wider_input"
+    argv = _argv(tiny, second, "--init-from", str(first / "last.pt"), "--max-steps", "1")
+    argv[argv.index("--epochs") + 1] = "1"
+    argv[argv.index("input_width=64")] = "input_width=96"
+    assert training.main([*argv, "--lr", "1e-12", "--optimizer", "adamw"]) == 0
+    model, _ = load_checkpoint(second / "last.pt")
+    assert (model.config.input_width, model.config.input_height) == (96, 32)
+    before = _weights(first / "last.pt")
+    after = model.state_dict()
+    for key in (k for k in before if "running_" not in k and "num_batches" not in k):
+        torch.testing.assert_close(after[key], before[key], rtol=0, atol=1e-6, msg=key)
+    assert "input shape changed" in (second / "train.log").read_text()
+    argv[argv.index("input_width=96")] = "input_width=64"  # the shape is part of the run
+    with pytest.raises(training.TrainingError, match="model_option"):
+        training.main([*argv, "--lr", "1e-12", "--optimizer", "adamw", "--resume"])
+
+
 def _tiny_model(preset: str, **extra: object) -> torch.nn.Module:
     from horizon.models import create_model
 

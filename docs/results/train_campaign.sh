@@ -89,6 +89,9 @@ S16="$S15 --temporal-weight 0.2"
 # the served pick at a quarter of stage 11's peak (6.25e-6), new clips (seed 17) and a slower
 # weight average (--ema 0.995, ~200 steps): a smoother path around the served weights.
 S17="$S12 --lr 0.00000625 --seed 17 --ema 0.995"
+# Stage 19 (session 13): stage 12's recipe on the served pick at a 512x224 input (a KITTI frame fills
+# 512x155 instead of 448x135; a 16:9 frame is fitted as before), seed 19.
+S19="$S12 --seed 19 --model-option input_width=512 input_height=224"
 stem="backbone._conv_stem backbone._bn0"
 blocks() { for i in $(seq 0 "$1"); do printf ' backbone._blocks.%d.' "$i"; done; }
 COMMON="--batch-sequences 2 --clip-length 8 --clips-per-epoch 160 \
@@ -100,7 +103,7 @@ run=$1; shift
 case $run in
   default_s10|default_s11) preset=naive_effnet init=$TWIN_S9_PICK;;
   default_s12|default_s13) preset=naive_effnet init=$S11_PICK;;
-  default_s14|default_s15|default_s15b|default_s16|default_s17) preset=naive_effnet init=$S12_PICK;;
+  default_s14|default_s15|default_s15b|default_s16|default_s17|default_s19) preset=naive_effnet init=$S12_PICK;;
   default*) preset=tchl_effnet init=runs/stage1/default.pt;;
   twin*) preset=single_effnet init=runs/stage1/single.pt;;
   *) echo "unknown run $run" >&2; exit 2;;
@@ -128,6 +131,7 @@ case $run in
   default_s15b) stage="--data $MIX5 --val $VAL5 --init-from $init $S15B";;
   default_s16) stage="--data $MIX5 --val $VAL5 --init-from $init $S16";;
   default_s17) stage="--data $MIX5 --val $VAL5 --init-from $init $S17";;
+  default_s19) stage="--data $MIX5 --val $VAL5 --init-from $init $S19";;
   *) echo "unknown run $run" >&2; exit 2;;
 esac
 # shellcheck disable=SC2086

@@ -116,6 +116,8 @@ def parameter_groups(
 # Config fields a checkpoint of another preset must share to start a network (--init-from): the
 # trunk, the reduction and the head, and what the data pipeline feeds them.
 SHARED_FIELDS = ("backbone", "input_width", "input_height", "fit", "reduce_channels", "head_hidden")
+# What ``--init-from`` may change with ``--model-option``: how frames are fed, not the weights.
+INPUT_SHAPE_FIELDS = ("input_width", "input_height", "fit")
 
 
 def init_from_other_preset(source: HorizonNet, target: HorizonNet) -> list[str]:

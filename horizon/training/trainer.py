@@ -34,6 +34,7 @@ from horizon.training.checkpointing import (
 from horizon.training.ema import WeightAverage
 from horizon.training.errors import TrainingError
 from horizon.training.model_setup import (
+    INPUT_SHAPE_FIELDS,
     freeze_parameters,
     init_from_other_preset,
     parameter_groups,
@@ -96,6 +97,15 @@ class Trainer:
                 self.log(
                     f"preset {source.config.name} weights from {args.init_from}; fresh: "
                     f"{', '.join(fresh) or 'none'} (output projections at zero)"
+                )
+            # The input shape owns no weight (global pooling; convolutions of any size), so a
+            # second stage may fine-tune at another one; anything else is architecture.
+            shape = {key: overrides[key] for key in INPUT_SHAPE_FIELDS if key in overrides}
+            if shape:
+                self.model.config = self.model.config.replace(**shape)
+                self.log(
+                    "input shape changed from --init-from's: "
+                    + ", ".join(f"{key}={value!r}" for key, value in shape.items())
                 )
             differs = [
                 f"{key}={value!r} (checkpoint: {getattr(self.model.config, key, None)!r})"
