@@ -45,6 +45,13 @@ $H rotate --src data_cache/kitti/paper/2011_09_26_drive_0013 \
     --out data_cache/kitti0013_moving4_paper --mode sequence --seed 313 --copies 4
 $H rotate --src data_cache/odometry/paper/odometry_04_image_2 \
     --out data_cache/odometry04_moving6_paper --mode sequence --seed 304 --copies 6
+# the validation drives replaying drive 0009's recorded camera motion (its 447 OXTS packets; its
+# images are training data, its motion past frame 50 is not used anywhere else)
+D9=$S/kitti_raw/2011_09_26/2011_09_26_drive_0009_sync
+$H rotate --src data_cache/kitti/paper/2011_09_26_drive_0013 \
+    --out data_cache/kitti0013_imu4_paper --mode imu --motion-from $D9 --seed 0 --copies 4
+$H rotate --src data_cache/odometry/paper/odometry_04_image_2 \
+    --out data_cache/odometry04_imu8_paper --mode imu --motion-from $D9 --seed 0 --copies 8
 # synthetic drives: training, validation (a few sequences) and test, disjoint seeds; textures from
 # the training drives only
 TEX="$S/yud/YorkUrbanDB $S/kitti_raw/2011_09_26/2011_09_26_drive_0009_sync/image_02/data"

@@ -283,6 +283,21 @@ def frame_images(image_dir: Path, digits: int | None = None) -> dict[int, Path]:
     return dict(sorted(frames.items()))
 
 
+def drive_up_vectors(drive_dir: Path) -> FloatArray:
+    """``(N, 3)``: the camera-2 up vector at every OXTS packet of a raw drive, in frame order (the
+    packets outlast the images in a partial copy; this reads them all). The date's calibration is
+    read from the folder above ``drive_dir``.
+
+    Raises:
+        DatasetError: when the drive has no OXTS packets or its calibration is missing.
+    """
+    packets = sorted((drive_dir / "oxts" / "data").glob("*.txt"))
+    if not packets:
+        raise DatasetError(f"{drive_dir}: no OXTS packets in oxts/data")
+    calibration = Calibration.from_folder(drive_dir.parent)
+    return np.stack([up_in_camera(calibration, *read_oxts_orientation(p)) for p in packets])
+
+
 def drive_frames(drive_dir: Path) -> list[int]:
     """Frame indices of the camera-2 images present (``image_02/data/NNNNNNNNNN.png`` or ``.jpg``)."""
     return list(frame_images(drive_dir / "image_02" / "data"))

@@ -11,6 +11,9 @@ applied to a level camera, ``camera_rotation(r, p)`` gives exactly ``Pose(r, p)`
 
 Trajectories (:func:`sample_trajectory`) are smooth, realistic pitch/roll paths: a slow drift
 (Gaussian-smoothed noise), banking episodes (smooth roll bumps), and vibration (small, fast, pitch-heavy).
+Mode ``imu`` instead replays a real camera's measured motion (:func:`motion_rotations` of the up
+vectors of a recorded drive, e.g. a KITTI drive's OXTS packets): the rotation taking its up vector
+at a segment's first frame to its up vector at each later frame, without yaw.
 """
 
 from __future__ import annotations
@@ -269,8 +272,41 @@ def sample_fill(rng: np.random.Generator) -> str:
     return FILL_MODES[int(rng.integers(len(FILL_MODES)))]
 
 
+def minimal_rotation(a: npt.ArrayLike, b: npt.ArrayLike) -> FloatArray:
+    """The smallest rotation taking unit direction ``a`` to ``b`` (about the axis ``a x b``).
+
+    Raises:
+        RotationError: for opposite directions (no unique smallest rotation).
+    """
+    u = np.asarray(a, dtype=np.float64).reshape(3)
+    v = np.asarray(b, dtype=np.float64).reshape(3)
+    u, v = u / np.linalg.norm(u), v / np.linalg.norm(v)
+    axis = np.cross(u, v)
+    sine, cosine = float(np.linalg.norm(axis)), float(u @ v)
+    if sine < 1e-12:
+        if cosine > 0:
+            return np.eye(3)
+        raise RotationError("opposite directions have no unique smallest rotation")
+    k = axis / sine
+    cross = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.asarray(np.eye(3) + sine * cross + (1.0 - cosine) * cross @ cross, dtype=np.float64)
+
+
+def motion_rotations(ups: npt.ArrayLike) -> FloatArray:
+    """``(N, 3, 3)``: for a camera whose up vector was ``ups[t]`` at frame ``t``, the rotations
+    taking ``ups[0]`` to each ``ups[t]``: its roll and pitch motion since frame 0, yaw left out (a
+    turning car's yaw would sweep a still frame out of view without moving its horizon)."""
+    array = np.asarray(ups, dtype=np.float64).reshape(-1, 3)
+    return (
+        np.stack([minimal_rotation(array[0], up) for up in array])
+        if len(array)
+        else np.zeros((0, 3, 3))
+    )
+
+
 # -- writing rotated datasets (``horizon data rotate``) -------------------------------------------
 MODES = {"sequence": SEQUENCE, "remount": REMOUNT}
+IMU_MODE = "imu"  # a recorded camera's motion instead of a sampled trajectory
 
 
 def rotate_sequence(
@@ -283,22 +319,40 @@ def rotate_sequence(
     length: int,
     fill: str | None,
     source_suffix: str,
+    motion: FloatArray | None = None,
+    motion_start: int = 0,
 ) -> int:
-    """Write one rotated sequence: a still repeated ``length`` times, or the frames in order."""
+    """Write one rotated sequence: a still repeated ``length`` times, or the frames in order.
+
+    With ``motion`` (a recorded camera's up vectors, ``(N, 3)``) the frames replay its motion from
+    frame ``motion_start`` on (:func:`motion_rotations`) instead of a sampled trajectory.
+    """
     frames = [labels[0]] * length if len(labels) == 1 else list(labels)
-    trajectory = sample_trajectory(rng, len(frames), config)
+    extras: list[dict[str, object]]
+    if motion is None:
+        trajectory = sample_trajectory(rng, len(frames), config)
+        rotations = [camera_rotation(*(float(a) for a in angles)) for angles in trajectory]
+        extras = [{"rotation_deg": [round(float(a), 6) for a in angles]} for angles in trajectory]
+    else:
+        segment = motion[motion_start : motion_start + len(frames)]
+        if len(segment) < len(frames):
+            raise RotationError(
+                f"{name}: the motion has {len(motion)} frames; {len(frames)} from frame "
+                f"{motion_start} do not fit"
+            )
+        rotations = list(motion_rotations(segment))
+        extras = [{"motion_frame": motion_start + t} for t in range(len(frames))]
     fill_mode = fill or sample_fill(rng)
     out_dir.mkdir(parents=True)
     written = []
     images: dict[str, UInt8Image] = {}
-    for t, (label, angles) in enumerate(zip(frames, trajectory, strict=True)):
+    for t, (label, dr, moved) in enumerate(zip(frames, rotations, extras, strict=True)):
         if label.image not in images:
             decoded = cv2.imread(str(folder / label.image), cv2.IMREAD_COLOR)
             if decoded is None:
                 raise DatasetError(f"{folder / label.image}: missing or undecodable image")
             images = {label.image: np.asarray(decoded, dtype=np.uint8)}
         image = images[label.image]
-        dr = camera_rotation(*(float(a) for a in angles))
         warped = warp_image(image, rotation_homography(label.K, dr), fill=fill_mode)
         suffix = Path(label.image).suffix.lower()
         out_name = f"{t:06d}{'.jpg' if suffix in ('.jpg', '.jpeg') else '.png'}"
@@ -308,7 +362,7 @@ def rotate_sequence(
         extra = dict(label.extra)
         extra.update(
             {
-                "rotation_deg": [round(float(a), 6) for a in angles],
+                **moved,
                 "fill": fill_mode,
                 "source_sequence": label.sequence,
                 "source_image": label.image,
@@ -338,27 +392,48 @@ def build_rotated(
     length: int = 100,
     fill: str | None = None,
     log: Callable[[str], None] = print,
+    motion: npt.ArrayLike | None = None,
 ) -> dict[str, int]:
     """Write ``copies`` rotated versions of every sequence under ``src`` to ``out`` (atomically).
 
     ``mode`` ``sequence`` draws wide, moving rotations (stills become ``length``-frame sequences);
-    ``remount`` draws a fixed mount error (up to +-8 deg roll and pitch) plus slow drift.
+    ``remount`` draws a fixed mount error (up to +-8 deg roll and pitch) plus slow drift; ``imu``
+    replays ``motion``, a recorded camera's up vectors ``(N, 3)``: copy ``c`` of ``copies`` replays
+    the segment starting at ``round(c * (N - n) / (copies - 1))`` for an ``n``-frame sequence, so
+    the copies spread evenly over the recording.
     """
-    if mode not in MODES:
-        raise RotationError(f"unknown mode {mode!r} (expected one of {list(MODES)})")
+    if mode not in (*MODES, IMU_MODE):
+        raise RotationError(f"unknown mode {mode!r} (expected one of {[*MODES, IMU_MODE]})")
+    if (mode == IMU_MODE) != (motion is not None):
+        raise RotationError(f"mode {IMU_MODE!r} needs a recorded motion, and only it takes one")
     if fill is not None and fill not in FILL_MODES:
         raise RotationError(f"unknown fill mode {fill!r} (expected one of {FILL_MODES})")
+    ups = None if motion is None else np.asarray(motion, dtype=np.float64).reshape(-1, 3)
     sequences = find_sequences(src)
     written: dict[str, int] = {}
-    tag = "rot" if mode == "sequence" else "mount"
+    tag = {"sequence": "rot", "remount": "mount", IMU_MODE: "imu"}[mode]
     with building_dataset(out) as tmp:
         for index, folder in enumerate(sequences):
             labels = read_labels(folder)
+            n = length if len(labels) == 1 else len(labels)
             for copy in range(copies):
                 rng = np.random.default_rng([seed, index, copy])
                 name = f"{labels[0].sequence}_{tag}{copy:02d}"
+                start = 0
+                if ups is not None and copies > 1:
+                    start = round(copy * max(len(ups) - n, 0) / (copies - 1))
                 written[name] = rotate_sequence(
-                    labels, folder, tmp / name, name, rng, MODES[mode], length, fill, f"+{mode}"
+                    labels,
+                    folder,
+                    tmp / name,
+                    name,
+                    rng,
+                    MODES.get(mode, SEQUENCE),
+                    length,
+                    fill,
+                    f"+{mode}",
+                    motion=ups,
+                    motion_start=start,
                 )
     log(f"wrote {len(written)} sequence(s), {sum(written.values())} frames ({mode} mode), to {out}")
     return written
@@ -367,7 +442,14 @@ def build_rotated(
 def configure_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--src", type=Path, required=True, help="label-format dataset to rotate")
     parser.add_argument("--out", type=Path, required=True, help="output dataset folder")
-    parser.add_argument("--mode", choices=list(MODES), default="sequence")
+    parser.add_argument("--mode", choices=[*MODES, IMU_MODE], default="sequence")
+    parser.add_argument(
+        "--motion-from",
+        type=Path,
+        default=None,
+        help="mode imu: a KITTI raw drive folder whose OXTS packets give the motion "
+        "(its date's calibration in the folder above)",
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--copies", type=int, default=1, help="rotated versions per sequence")
     parser.add_argument("--length", type=int, default=100, help="frames made from each still")
@@ -379,5 +461,12 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.copies < 1 or args.length < 1:
         raise RotationError("--copies and --length must be >= 1")
-    build_rotated(args.src, args.out, args.mode, args.seed, args.copies, args.length, args.fill)
+    motion = None
+    if args.motion_from is not None:
+        from horizon.data.kitti import drive_up_vectors
+
+        motion = drive_up_vectors(args.motion_from)
+    build_rotated(
+        args.src, args.out, args.mode, args.seed, args.copies, args.length, args.fill, motion=motion
+    )
     return 0

@@ -41,6 +41,21 @@ def test_ground_truth_matches_the_reference_values(
     assert up[1] < -0.99  # a near-level camera: up points to the image top
 
 
+def test_drive_up_vectors_read_every_oxts_packet_as_the_labels_do(kitti_raw: Path) -> None:
+    drive = _drive(kitti_raw, "0005")  # 154 packets, 50 images
+    ups = kitti.drive_up_vectors(drive)
+    assert ups.shape == (154, 3)
+    calibration = kitti.Calibration.from_folder(kitti_raw / DATE)
+    for frame in (0, 49, 153):
+        _, up = kitti.original_label(drive, calibration, frame, (1242, 375))
+        np.testing.assert_allclose(ups[frame], up, atol=1e-12)
+
+
+def test_drive_up_vectors_without_packets_is_an_error(tmp_path: Path) -> None:
+    with pytest.raises(DatasetError, match="no OXTS packets"):
+        kitti.drive_up_vectors(tmp_path / "2011_09_26_drive_0001_sync")
+
+
 def test_split_table() -> None:
     entries = kitti.load_split("all")
     assert len(entries) == 73

@@ -166,3 +166,71 @@ def test_rotated_dataset_is_exact_and_deterministic(tmp_path: Path, mode: str) -
             columns = np.arange(int(np.ceil(x0)) + 2, int(x1) - 2, 25)
             measured = measure_edge(image, columns, box=label.valid)
             np.testing.assert_allclose(measured, label.horizon.y_at(columns + 0.5), atol=0.6)
+
+
+unit_ups = st.tuples(st.floats(-20.0, 20.0), st.floats(-20.0, 20.0)).map(lambda rp: Pose(*rp).up())
+
+
+@given(unit_ups, unit_ups)
+def test_minimal_rotation_takes_a_to_b_about_their_common_normal(
+    a: np.ndarray, b: np.ndarray
+) -> None:
+    r = rotation.minimal_rotation(a, b)
+    np.testing.assert_allclose(r @ a, b, atol=1e-9)
+    np.testing.assert_allclose(r @ r.T, np.eye(3), atol=1e-9)
+    assert np.linalg.det(r) == pytest.approx(1.0)
+    normal = np.cross(a, b)
+    np.testing.assert_allclose(r @ normal, normal, atol=1e-9)  # no turn about the up vectors
+
+
+def test_minimal_rotation_of_opposite_directions_is_an_error() -> None:
+    np.testing.assert_allclose(rotation.minimal_rotation([0, 1, 0], [0, 1, 0]), np.eye(3))
+    with pytest.raises(rotation.RotationError, match="opposite"):
+        rotation.minimal_rotation([0, 1, 0], [0, -1, 0])
+
+
+def test_imu_mode_replays_the_recorded_up_vectors_on_a_level_camera(tmp_path: Path) -> None:
+    src = tmp_path / "src"
+    write_sequence(src / "video", [Pose(0.0, 0.0)] * 4, "video")  # a level camera, 4 frames
+    recorded = [Pose(0.0, 0.0)] + [Pose(0.7 * t, -0.4 * t + 0.2 * t * t) for t in range(1, 7)]
+    ups = np.stack([pose.up() for pose in recorded])
+    written = rotation.build_rotated(
+        src, tmp_path / "out", "imu", seed=1, copies=2, log=lambda _: None, motion=ups
+    )
+    assert written == {"video_imu00": 4, "video_imu01": 4}
+    for name, start in (("video_imu00", 0), ("video_imu01", 3)):  # spread: 0 and N - n
+        labels = read_labels(tmp_path / "out" / name)
+        for t, label in enumerate(labels):
+            # the camera at frame t moved as the recording did from its segment's first frame
+            moved = rotation.minimal_rotation(ups[start], ups[start + t]) @ Pose(0.0, 0.0).up()
+            expected = horizon_from_up(moved, INTRINSICS, WIDTH, HEIGHT)
+            assert label.y_left == pytest.approx(expected.y_left, abs=1e-6)
+            assert label.y_right == pytest.approx(expected.y_right, abs=1e-6)
+            assert label.extra["motion_frame"] == start + t
+            assert label.source.endswith("+imu")
+        image = read_image(tmp_path / "out" / name / labels[-1].image)
+        assert labels[-1].valid is not None
+        x0, _, x1, _ = labels[-1].valid
+        columns = np.arange(int(np.ceil(x0)) + 2, int(x1) - 2, 25)
+        measured = measure_edge(image, columns, box=labels[-1].valid)
+        np.testing.assert_allclose(measured, labels[-1].horizon.y_at(columns + 0.5), atol=0.6)
+    # a first segment that starts level moves the level camera to the recorded up exactly
+    first = read_labels(tmp_path / "out" / "video_imu00")
+    for t, label in enumerate(first):
+        expected = horizon_from_up(ups[t], INTRINSICS, WIDTH, HEIGHT)
+        assert label.y_right == pytest.approx(expected.y_right, abs=1e-6)
+
+
+def test_imu_mode_needs_a_motion_long_enough(tmp_path: Path) -> None:
+    src = tmp_path / "src"
+    write_sequence(src / "video", [Pose(0.0, 0.0)] * 4, "video")
+    with pytest.raises(rotation.RotationError, match="needs a recorded motion"):
+        rotation.build_rotated(src, tmp_path / "a", "imu", seed=0, log=lambda _: None)
+    with pytest.raises(rotation.RotationError, match="needs a recorded motion"):
+        rotation.build_rotated(
+            src, tmp_path / "b", "remount", seed=0, log=lambda _: None, motion=np.zeros((9, 3))
+        )
+    short = np.stack([Pose(0.0, 0.0).up()] * 3)
+    with pytest.raises(rotation.RotationError, match="3 frames; 4 from frame 0"):
+        rotation.build_rotated(src, tmp_path / "c", "imu", seed=0, log=lambda _: None, motion=short)
+    assert not (tmp_path / "c").exists()
