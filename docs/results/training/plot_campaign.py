@@ -73,12 +73,13 @@ STEP_FRAMES = {
     "_s15b": 72,
     "_s16": 72,
     "_s17": 64,
+    "_s19": 64,
 }
 # Runs that continue another run's pick: the frames that pick had seen (default_s8 and
 # default_s9 fine-tune default_s6's EMA at epoch 5, 150 steps of 64 frames; default_s10 and
 # default_s11 start from twin_s6's EMA at epoch 6, 180 steps of 64; default_s12 from
 # default_s11's EMA at epoch 6, 180 more, and default_s13 too; default_s14 from default_s12's EMA
-# at epoch 2, 60 more, and stages 15, 15b, 16 and 17 too).
+# at epoch 2, 60 more, and stages 15, 15b, 16, 17 and 19 too).
 INIT_FRAMES = {
     "default_s8": 150 * 64,
     "default_s9": 150 * 64,
@@ -91,6 +92,7 @@ INIT_FRAMES = {
     "default_s15b": 360 * 64 + 60 * 64,
     "default_s16": 360 * 64 + 60 * 64,
     "default_s17": 360 * 64 + 60 * 64,
+    "default_s19": 360 * 64 + 60 * 64,
 }
 
 
