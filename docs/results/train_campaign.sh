@@ -92,6 +92,8 @@ S17="$S12 --lr 0.00000625 --seed 17 --ema 0.995"
 # Stage 19 (session 13): stage 12's recipe on the served pick at a 512x224 input (a KITTI frame fills
 # 512x155 instead of 448x135; a 16:9 frame is fitted as before), seed 19.
 S19="$S12 --seed 19 --model-option input_width=512 input_height=224"
+# ... and its twin (no state, so no resets): the served twin with default_s19's recipe.
+S19T="$S6 --lr 0.0000125 --seed 19 --model-option input_width=512 input_height=224"
 stem="backbone._conv_stem backbone._bn0"
 blocks() { for i in $(seq 0 "$1"); do printf ' backbone._blocks.%d.' "$i"; done; }
 COMMON="--batch-sequences 2 --clip-length 8 --clips-per-epoch 160 \
@@ -105,6 +107,7 @@ case $run in
   default_s12|default_s13) preset=naive_effnet init=$S11_PICK;;
   default_s14|default_s15|default_s15b|default_s16|default_s17|default_s19) preset=naive_effnet init=$S12_PICK;;
   default*) preset=tchl_effnet init=runs/stage1/default.pt;;
+  twin_s19) preset=single_effnet init=$TWIN_S9_PICK;;
   twin*) preset=single_effnet init=runs/stage1/single.pt;;
   *) echo "unknown run $run" >&2; exit 2;;
 esac
@@ -132,6 +135,7 @@ case $run in
   default_s16) stage="--data $MIX5 --val $VAL5 --init-from $init $S16";;
   default_s17) stage="--data $MIX5 --val $VAL5 --init-from $init $S17";;
   default_s19) stage="--data $MIX5 --val $VAL5 --init-from $init $S19";;
+  twin_s19) stage="--data $MIX5 --val $VAL5 --init-from $init $S19T";;
   *) echo "unknown run $run" >&2; exit 2;;
 esac
 # shellcheck disable=SC2086
