@@ -100,7 +100,11 @@ class Trainer:
                 )
             # The input shape owns no weight (global pooling; convolutions of any size), so a
             # second stage may fine-tune at another one; anything else is architecture.
-            shape = {key: overrides[key] for key in INPUT_SHAPE_FIELDS if key in overrides}
+            shape = {
+                key: overrides[key]
+                for key in INPUT_SHAPE_FIELDS
+                if key in overrides and overrides[key] != getattr(self.model.config, key)
+            }
             if shape:
                 self.model.config = self.model.config.replace(**shape)
                 self.log(
