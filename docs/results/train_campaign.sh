@@ -89,6 +89,11 @@ S16="$S15 --temporal-weight 0.2"
 # the served pick at a quarter of stage 11's peak (6.25e-6), new clips (seed 17) and a slower
 # weight average (--ema 0.995, ~200 steps): a smoother path around the served weights.
 S17="$S12 --lr 0.00000625 --seed 17 --ema 0.995"
+# Stage 20 (session 13): stage 17 exactly with only the driving sources of stage 5's mix, in
+# its proportions (no York Urban stills, no synthetic drives).
+MIX20="$K/2011_09_26_drive_0009:0.05 $O/odometry_06_image_0:0.04 \
+ rotate:$K/2011_09_26_drive_0009:0.16 rotate:${K}_16x9/2011_09_26_drive_0009:0.07 \
+ rotate:$O/odometry_06_image_0:0.16 rotate:${O}_16x9/odometry_06_image_0:0.07"
 # Stage 19 (session 13): stage 12's recipe on the served pick at a 512x224 input (a KITTI frame fills
 # 512x155 instead of 448x135; a 16:9 frame is fitted as before), seed 19.
 S19="$S12 --seed 19 --model-option input_width=512 input_height=224"
@@ -105,7 +110,7 @@ run=$1; shift
 case $run in
   default_s10|default_s11) preset=naive_effnet init=$TWIN_S9_PICK;;
   default_s12|default_s13) preset=naive_effnet init=$S11_PICK;;
-  default_s14|default_s15|default_s15b|default_s16|default_s17|default_s19) preset=naive_effnet init=$S12_PICK;;
+  default_s14|default_s15|default_s15b|default_s16|default_s17|default_s19|default_s20) preset=naive_effnet init=$S12_PICK;;
   default*) preset=tchl_effnet init=runs/stage1/default.pt;;
   twin_s19) preset=single_effnet init=$TWIN_S9_PICK;;
   twin*) preset=single_effnet init=runs/stage1/single.pt;;
@@ -135,6 +140,7 @@ case $run in
   default_s16) stage="--data $MIX5 --val $VAL5 --init-from $init $S16";;
   default_s17) stage="--data $MIX5 --val $VAL5 --init-from $init $S17";;
   default_s19) stage="--data $MIX5 --val $VAL5 --init-from $init $S19";;
+  default_s20) stage="--data $MIX20 --val $VAL5 --init-from $init $S17";;
   twin_s19) stage="--data $MIX5 --val $VAL5 --init-from $init $S19T";;
   *) echo "unknown run $run" >&2; exit 2;;
 esac
