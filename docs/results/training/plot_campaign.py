@@ -12,6 +12,14 @@ from the copies committed here. Stage 5's also gets ``campaign_s5_worst_set.png`
 validation set of each run's scored ``--ema`` files, the number its selection rules read.
 
     .venv/bin/python docs/results/training/plot_campaign.py [--stage s3|s4|s5] [RUN ...]
+
+The figure holds only the runs named, so the stage-5 figures as committed are redrawn with every
+run of stages 5-20, the defaults first:
+
+    .venv/bin/python docs/results/training/plot_campaign.py --stage s5 default_s5 default_s5b \
+        default_s6 default_s7 default_s8 default_s9 default_s10 default_s11 default_s12 \
+        default_s13 default_s15 default_s15b default_s16 default_s17 default_s19 default_s20 \
+        twin_s5 twin_s5b twin_s6 twin_s19
 """
 
 from __future__ import annotations
@@ -74,12 +82,13 @@ STEP_FRAMES = {
     "_s16": 72,
     "_s17": 64,
     "_s19": 64,
+    "_s20": 64,
 }
 # Runs that continue another run's pick: the frames that pick had seen (default_s8 and
 # default_s9 fine-tune default_s6's EMA at epoch 5, 150 steps of 64 frames; default_s10 and
 # default_s11 start from twin_s6's EMA at epoch 6, 180 steps of 64; default_s12 from
 # default_s11's EMA at epoch 6, 180 more, and default_s13 too; default_s14 from default_s12's EMA
-# at epoch 2, 60 more, and stages 15, 15b, 16, 17 and 19 too).
+# at epoch 2, 60 more, and stages 15, 15b, 16, 17, 19 and 20 too; twin_s19 from twin_s6's EMA at epoch 6).
 INIT_FRAMES = {
     "default_s8": 150 * 64,
     "default_s9": 150 * 64,
@@ -93,6 +102,8 @@ INIT_FRAMES = {
     "default_s16": 360 * 64 + 60 * 64,
     "default_s17": 360 * 64 + 60 * 64,
     "default_s19": 360 * 64 + 60 * 64,
+    "default_s20": 360 * 64 + 60 * 64,
+    "twin_s19": 180 * 64,
 }
 
 
