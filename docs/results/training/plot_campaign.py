@@ -204,26 +204,62 @@ def read_ema(name: str, stage: str, rows: list[dict[str, float]]) -> list[dict[s
 REAL_S5 = [panel for key, panel in SETS["s5"] if key != SYNTH_VAL[0]]
 
 
+# the stage-11 rule's real validation sets (the wider re-mounts), in the EMA files' scores
+REAL_S11 = (
+    "data_cache/kitti/paper/2011_09_26_drive_0013",
+    "data_cache/kitti0013_remount8_paper",
+    "data_cache/odometry/paper/odometry_04_image_2",
+    "data_cache/odometry04_remount12_paper",
+)
+
+
+def worst_stage11(name: str, rows: list[dict[str, float]]) -> list[tuple[float, float]]:
+    """(frames, worst stage-11 set AUC %) of ``name``'s EMA files scored on the wider re-mounts."""
+    frames = {int(r["epoch"]): r["frames"] for r in rows if "epoch" in r}
+    committed = HERE / f"campaign_{name}_scores.json"
+    points: dict[int, float] = {}
+    for item in json.loads(committed.read_text()) if committed.is_file() else []:
+        checkpoint = Path(item["checkpoint"])
+        if not (checkpoint.name.startswith("epoch_") and checkpoint.name.endswith("_ema.pt")):
+            continue
+        if f"/{name}/" not in f"/{checkpoint}" or not all(
+            k in item["auc_by_set"] for k in REAL_S11
+        ):
+            continue
+        epoch = int(checkpoint.name.split("_")[1])
+        if epoch in frames:
+            points[epoch] = 100 * min(float(item["auc_by_set"][k]) for k in REAL_S11)
+    return [(frames[e], points[e]) for e in sorted(points)]
+
+
 def worst_set_figure(
     plt: Any, runs: dict[str, list[dict[str, float]]], emas: dict[str, list[dict[str, float]]]
 ) -> None:
-    """``campaign_s5_worst_set.png``: what the stage-6 and stage-9 rules read, one line per run
-    with scored ``--ema`` files, the worst real validation set against training frames seen."""
-    fig, ax = plt.subplots(figsize=(7.5, 4.2))
-    for name, points in emas.items():
-        kept = [r for r in points if all(panel in r for panel in REAL_S5)]
-        if not kept:
-            continue
-        worst = [100 * min(float(r[panel]) for panel in REAL_S5) for r in kept]
+    """``campaign_s5_worst_set.png``: what the selection rules read, one line per run with scored
+    ``--ema`` files, the worst real validation set against training frames seen: on the left the
+    stage-6 and stage-9 rules' sets, on the right the stage-11 rule's (the wider re-mounts)."""
+    fig, (left, right) = plt.subplots(1, 2, figsize=(14, 4.6), sharey=True)
+    colours = plt.get_cmap("tab20").colors
+    for index, (name, points) in enumerate(emas.items()):
         hours = float(runs[name][-1]["hours"])
         style = "-" if name.startswith("default") else "--"
-        ax.plot([r["frames"] for r in kept], worst, style, marker="o", ms=3,
-                label=f"{name} ({hours:.1f} h)")  # fmt: skip
-    ax.set_title("EMA files: worst of the four real validation sets (solid: temporal)")
-    ax.set_xlabel("training frames seen (from the stage-1 weights)")
-    ax.set_ylabel("AUC (%)")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, ncol=2)
+        label, colour = f"{name} ({hours:.1f} h)", colours[index % len(colours)]
+        kept = [r for r in points if all(panel in r for panel in REAL_S5)]
+        if kept:
+            worst = [100 * min(float(r[panel]) for panel in REAL_S5) for r in kept]
+            left.plot([r["frames"] for r in kept], worst, style, marker="o", ms=3, label=label,
+                      color=colour)  # fmt: skip
+        wider = worst_stage11(name, runs[name])
+        if wider:
+            right.plot(*zip(*wider, strict=True), style, marker="o", ms=3, label=label,
+                       color=colour)  # fmt: skip
+    left.set_title("worst of 0013 / 0013 x2 / 04 / 04 x6 (stages 6-10's rules)")
+    right.set_title("worst of 0013 / 0013 x8 / 04 / 04 x12 (stage 11 on)")
+    for ax in (left, right):
+        ax.set_xlabel("training frames seen (from the stage-1 weights)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, ncol=2)
+    left.set_ylabel("EMA files' AUC (%) (solid: temporal)")
     fig.tight_layout()
     fig.savefig(HERE / "campaign_s5_worst_set.png", dpi=90)
     plt.close(fig)
@@ -259,8 +295,18 @@ def main(argv: list[str]) -> int:
         emas[name] = read_ema(name, stage, rows)
         runs[name] = ([start] if start else []) + rows
     panels = ["score", *(panel for _, panel in SETS[stage])]
-    fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.6), sharey=True)
-    for ax, panel in zip(axes, panels, strict=True):
+    # a grid of panels (three a row) over one legend below them: readable with twenty runs
+    columns = 3
+    rows_of_panels = -(-len(panels) // columns)
+    fig, grid = plt.subplots(
+        rows_of_panels, columns, figsize=(5.2 * columns, 3.6 * rows_of_panels + 2.4),
+        sharey=True, squeeze=False,
+    )  # fmt: skip
+    axes = list(grid.flat)
+    for ax in axes[len(panels) :]:
+        ax.set_visible(False)
+    for ax, panel in zip(axes, panels, strict=False):
+        ax.set_prop_cycle(color=plt.get_cmap("tab20").colors)  # twenty runs, twenty colours
         for name, rows in runs.items():
             points = [(r["frames"], 100 * float(r[panel])) for r in rows if panel in r]
             if not points:
@@ -283,9 +329,11 @@ def main(argv: list[str]) -> int:
         ax.set_title(f"selection score (mean of the {count})" if panel == "score" else panel)
         ax.set_xlabel("training frames seen")
         ax.grid(alpha=0.3)
-    axes[0].set_ylabel("validation AUC (%)")
-    axes[0].legend(fontsize=8)
-    fig.tight_layout()
+    for row in grid:
+        row[0].set_ylabel("validation AUC (%)")
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 2.4 / (3.6 * rows_of_panels + 2.4), 1, 1))
     fig.savefig(HERE / FIGURES[stage], dpi=90)
     plt.close(fig)
     if stage == "s5":
