@@ -239,7 +239,7 @@ def worst_set_figure(
     ``--ema`` files, the worst real validation set against training frames seen: on the left the
     stage-6 and stage-9 rules' sets, on the right the stage-11 rule's (the wider re-mounts)."""
     fig, (left, right) = plt.subplots(1, 2, figsize=(14, 4.6), sharey=True)
-    colours = plt.get_cmap("tab20").colors
+    colours = [plt.get_cmap("tab20")(i) for i in range(20)]
     for index, (name, points) in enumerate(emas.items()):
         hours = float(runs[name][-1]["hours"])
         style = "-" if name.startswith("default") else "--"
@@ -306,7 +306,7 @@ def main(argv: list[str]) -> int:
     for ax in axes[len(panels) :]:
         ax.set_visible(False)
     for ax, panel in zip(axes, panels, strict=False):
-        ax.set_prop_cycle(color=plt.get_cmap("tab20").colors)  # twenty runs, twenty colours
+        ax.set_prop_cycle(color=[plt.get_cmap("tab20")(i) for i in range(20)])  # twenty runs
         for name, rows in runs.items():
             points = [(r["frames"], 100 * float(r[panel])) for r in rows if panel in r]
             if not points:
