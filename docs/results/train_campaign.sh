@@ -89,16 +89,16 @@ S16="$S15 --temporal-weight 0.2"
 # the served pick at a quarter of stage 11's peak (6.25e-6), new clips (seed 17) and a slower
 # weight average (--ema 0.995, ~200 steps): a smoother path around the served weights.
 S17="$S12 --lr 0.00000625 --seed 17 --ema 0.995"
-# Stage 20 (session 13): stage 17 exactly with only the driving sources of stage 5's mix, in
-# its proportions (no York Urban stills, no synthetic drives).
-MIX20="$K/2011_09_26_drive_0009:0.05 $O/odometry_06_image_0:0.04 \
- rotate:$K/2011_09_26_drive_0009:0.16 rotate:${K}_16x9/2011_09_26_drive_0009:0.07 \
- rotate:$O/odometry_06_image_0:0.16 rotate:${O}_16x9/odometry_06_image_0:0.07"
 # Stage 19 (session 13): stage 12's recipe on the served pick at a 512x224 input (a KITTI frame fills
 # 512x155 instead of 448x135; a 16:9 frame is fitted as before), seed 19.
 S19="$S12 --seed 19 --model-option input_width=512 input_height=224"
 # ... and its twin (no state, so no resets): the served twin with default_s19's recipe.
 S19T="$S6 --lr 0.0000125 --seed 19 --model-option input_width=512 input_height=224"
+# Stage 20 (session 13): stage 17 exactly with only the driving sources of stage 5's mix, in
+# its proportions (no York Urban stills, no synthetic drives).
+MIX20="$K/2011_09_26_drive_0009:0.05 $O/odometry_06_image_0:0.04 \
+ rotate:$K/2011_09_26_drive_0009:0.16 rotate:${K}_16x9/2011_09_26_drive_0009:0.07 \
+ rotate:$O/odometry_06_image_0:0.16 rotate:${O}_16x9/odometry_06_image_0:0.07"
 stem="backbone._conv_stem backbone._bn0"
 blocks() { for i in $(seq 0 "$1"); do printf ' backbone._blocks.%d.' "$i"; done; }
 COMMON="--batch-sequences 2 --clip-length 8 --clips-per-epoch 160 \
