@@ -297,11 +297,7 @@ def motion_rotations(ups: npt.ArrayLike) -> FloatArray:
     taking ``ups[0]`` to each ``ups[t]``: its roll and pitch motion since frame 0, yaw left out (a
     turning car's yaw would sweep a still frame out of view without moving its horizon)."""
     array = np.asarray(ups, dtype=np.float64).reshape(-1, 3)
-    return (
-        np.stack([minimal_rotation(array[0], up) for up in array])
-        if len(array)
-        else np.zeros((0, 3, 3))
-    )
+    return np.stack([minimal_rotation(array[0], up) for up in array])
 
 
 # -- writing rotated datasets (``horizon data rotate``) -------------------------------------------

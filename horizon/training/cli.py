@@ -34,7 +34,8 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="CKPT",
         help="start from this checkpoint's weights with a fresh optimizer, learning-rate "
         "schedule and loss blend: a second training stage; a memoryless twin's checkpoint starts "
-        "a temporal preset with the same trunk (its ConvLSTMs fresh, output projections at zero)",
+        "a temporal preset with the same trunk (its ConvLSTMs fresh, output projections at zero); "
+        "--model-option may change only its input shape (input_width, input_height, fit)",
     )
     parser.add_argument("--batch-sequences", type=int, default=4, help="clips per batch (B)")
     parser.add_argument("--clip-length", type=int, default=8, help="frames per clip (S)")

@@ -21,7 +21,7 @@ import onnx
 
 from model_export.frames import parse_frame_spec
 from model_export.onnx_export import get_metadata
-from model_export.quantize import compare_precision, quantize_int8, recurrent_nodes
+from model_export.quantize import compare_precision, first_convs, quantize_int8, recurrent_nodes
 from model_export.speed import OnnxStepper, interleaved_ms_per_frame
 
 
@@ -42,7 +42,7 @@ def group_nodes(graph: onnx.GraphProto, group: str, states: list[str]) -> list[s
         start, _, stop = count.partition("-")
         return [n.name for n in convs[int(start) : int(stop)]]
     if kind == "first":
-        return [n.name for n in convs[: int(count)]]
+        return first_convs(graph, int(count))
     if kind == "last":
         trunk = [n for n in convs if n.name not in set(recurrent)]
         return [n.name for n in trunk[-int(count) :]]

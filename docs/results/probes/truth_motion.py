@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from horizon.data.kitti import Calibration, drive_up_vectors
-from horizon.geometry import Horizon, max_horizon_error
+from horizon.geometry import Intrinsics, horizon_from_up, max_horizon_error
 
 PADDED_HEIGHT = 380  # the paper format's height before its 0.5 scale
 
@@ -29,10 +29,10 @@ def main() -> None:
     date = args.raw / "2011_09_26"
     calibration = Calibration.from_folder(date)
     width, height = calibration.image_size
-    k_inv_t = np.linalg.inv(calibration.K).T
+    intrinsics = Intrinsics.from_matrix(calibration.K)
     for drive in ("0005", "0009", "0013"):
         ups = drive_up_vectors(date / f"2011_09_26_drive_{drive}_sync")
-        lines = [Horizon.from_line(k_inv_t @ up, width, height) for up in ups]
+        lines = [horizon_from_up(up, intrinsics, width, height) for up in ups]
         step = np.array(
             [
                 max_horizon_error(a, b) * height / PADDED_HEIGHT
