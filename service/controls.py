@@ -10,22 +10,18 @@ from __future__ import annotations
 
 import contextlib
 import logging
-from typing import TYPE_CHECKING
 
+from service.connection import Disconnected, SocketSession
 from service.logs import log_event
 from service.pipeline import Control
 from service.protocol import ConfiguredMessage, IntrinsicsModel, StoppedMessage
-from service.receiver import Disconnected
 from service.registry import CLOSE_GOING_AWAY, CLOSE_NORMAL
 from service.stream import UNSET
-
-if TYPE_CHECKING:
-    from service.session import StreamSession
 
 logger = logging.getLogger("service.stream")
 
 
-async def apply_control(session: StreamSession, item: Control) -> bool:
+async def apply_control(session: SocketSession, item: Control) -> bool:
     """Apply one control message in its place in the stream; True when the stream ends."""
     stream = session.require_stream()
     if item.kind == "reset":

@@ -12,10 +12,11 @@ import asyncio
 import contextlib
 import time
 from collections.abc import Mapping
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from pydantic import ValidationError
 
+from service.connection import Disconnected, SocketSession
 from service.images import ImageError, check_limits
 from service.pipeline import Control, Outcome, QueuedFrame, QueueFull
 from service.protocol import (
@@ -29,14 +30,7 @@ from service.protocol import (
 )
 from service.registry import CLOSE_POLICY
 
-if TYPE_CHECKING:
-    from service.session import StreamSession
-
 MAX_TEXT_BYTES = 64 * 1024
-
-
-class Disconnected(Exception):
-    """The client is gone."""
 
 
 class Abuse(Exception):
@@ -44,9 +38,10 @@ class Abuse(Exception):
 
 
 class Receiver:
-    """The receiving half of a :class:`~service.session.StreamSession`."""
+    """The receiving half of a :class:`~service.session.StreamSession` (seen as a
+    :class:`~service.connection.SocketSession`)."""
 
-    def __init__(self, session: StreamSession) -> None:
+    def __init__(self, session: SocketSession) -> None:
         self.session = session
         self.pending_meta: MetaMessage | None = None
 

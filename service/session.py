@@ -29,6 +29,7 @@ from starlette.websockets import WebSocket, WebSocketState
 
 from horizon.geometry import GeometryError
 from service.auth import key_is_valid, request_key
+from service.connection import Disconnected
 from service.context import ServiceContext
 from service.controls import apply_control
 from service.images import ImageError, ImageTooLarge
@@ -44,7 +45,7 @@ from service.protocol import (
     horizon_message,
     to_text,
 )
-from service.receiver import Disconnected, Receiver, validation_text
+from service.receiver import Receiver, validation_text
 from service.registry import (
     CLOSE_GOING_AWAY,
     CLOSE_INTERNAL,

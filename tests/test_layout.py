@@ -10,7 +10,12 @@
   (``clients/demo.py``, the program above everything) may also use the data builders
   (``horizon.data``: the synthetic renderer, KITTI) and start the service (``service.process``).
 
-Each rule is checked twice: statically, by reading every import statement of every module (so
+* No import cycles among the project's modules (``horizon``, ``service``, ``clients``,
+  ``model_export``): every import statement counts, those under ``TYPE_CHECKING`` and inside
+  functions too, so two modules that need each other's types share a third module instead
+  (``service.connection``, ``horizon.data.synth_options``).
+
+Each layering rule is checked twice: statically, by reading every import statement of every module (so
 imports inside functions, made only when a code path runs, count too), and at run time, by
 importing the modules in a fresh interpreter and looking at ``sys.modules``.
 """
@@ -181,3 +186,103 @@ def test_the_scan_sees_lazy_and_relative_imports(tmp_path: Path) -> None:
     found = imported_modules(source, "horizon.data.mod")
     assert {"numpy", "torch.nn", "clients.stream", "clients.stream.run"} <= found
     assert {"horizon.imaging", "horizon.imaging.apply_fit", "horizon.data.labels"} <= found
+
+
+# -- no import cycles ---------------------------------------------------------------------------------
+PROJECT = {
+    **HORIZON,
+    **SERVICE,
+    **CLIENTS,
+    **package_modules("model_export"),
+}
+
+
+def import_edges(path: Path, name: str, known: set[str]) -> set[str]:
+    """The project modules a file imports: ``from a import b`` gives ``a.b`` when that is a module,
+    else ``a``; ``import a.b.c`` gives its longest known prefix. Every statement counts, wherever
+    it stands (``TYPE_CHECKING`` blocks, functions)."""
+    tree = ast.parse(path.read_text(), filename=str(path))
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    found: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                target = alias.name
+                while target and target not in known:
+                    target = target.rpartition(".")[0]
+                if target:
+                    found.add(target)
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                anchor = package.split(".")[: len(package.split(".")) - node.level + 1]
+                base = ".".join([*anchor, base] if base else anchor)
+            for alias in node.names:
+                if f"{base}.{alias.name}" in known:
+                    found.add(f"{base}.{alias.name}")
+                elif base in known:
+                    found.add(base)
+    found.discard(name)
+    return found
+
+
+def import_cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan, iterative)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    cycles: list[list[str]] = []
+    for root in sorted(graph):
+        if root in index:
+            continue
+        work = [(root, iter(sorted(graph[root])))]
+        index[root] = low[root] = len(index)
+        stack.append(root)
+        on_stack.add(root)
+        while work:
+            node, children = work[-1]
+            child = next(children, None)
+            if child is not None:
+                if child not in index:
+                    index[child] = low[child] = len(index)
+                    stack.append(child)
+                    on_stack.add(child)
+                    work.append((child, iter(sorted(graph.get(child, ())))))
+                elif child in on_stack:
+                    low[node] = min(low[node], index[child])
+                continue
+            work.pop()
+            if work:
+                low[work[-1][0]] = min(low[work[-1][0]], low[node])
+            if low[node] == index[node]:
+                component = []
+                while True:
+                    member = stack.pop()
+                    on_stack.discard(member)
+                    component.append(member)
+                    if member == node:
+                        break
+                if len(component) > 1:
+                    cycles.append(sorted(component))
+    return cycles
+
+
+def test_no_import_cycles() -> None:
+    known = set(PROJECT)
+    graph = {name: import_edges(path, name, known) for name, path in PROJECT.items()}
+    cycles = import_cycles(graph)
+    assert not cycles, "import cycles: " + "; ".join(" <-> ".join(c) for c in cycles)
+
+
+def test_the_cycle_check_sees_type_checking_and_lazy_imports(tmp_path: Path) -> None:
+    (tmp_path / "a.py").write_text(
+        "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from pkg.b import Thing\n"
+    )
+    (tmp_path / "b.py").write_text("def later():\n    import pkg.c\n")
+    (tmp_path / "c.py").write_text("from pkg import a\n")
+    (tmp_path / "d.py").write_text("import pkg.a\n")
+    known = {"pkg.a", "pkg.b", "pkg.c", "pkg.d"}
+    graph = {m: import_edges(tmp_path / f"{m[4:]}.py", m, known) for m in known}
+    assert graph["pkg.a"] == {"pkg.b"} and graph["pkg.b"] == {"pkg.c"}
+    assert import_cycles(graph) == [["pkg.a", "pkg.b", "pkg.c"]]

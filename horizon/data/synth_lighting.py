@@ -9,13 +9,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
-if TYPE_CHECKING:
-    from horizon.data.synth_scene import SceneOptions
+from horizon.data.synth_options import SceneOptions
 
 # float32 arrays by convention (numpy's type stubs lose the dtype through arithmetic).
 F32 = npt.NDArray[Any]

@@ -18,6 +18,7 @@ import numpy.typing as npt
 
 from horizon.data.synth_far_field import AZIMUTH_BINS, SilhouetteLayer, sample_silhouettes
 from horizon.data.synth_lighting import LIGHTING_NAMES, LIGHTING_WEIGHTS, Lighting, sample_lighting
+from horizon.data.synth_options import ENVIRONMENTS, SceneOptions
 from horizon.data.synth_road import RoadStyle, sample_road
 from horizon.data.synth_roadside import Box, Hood, Sphere, Wall, sample_objects, sample_walls
 from horizon.data.synth_texture import NoiseSet
@@ -45,39 +46,6 @@ __all__ = [
 
 # float32 arrays by convention (numpy's type stubs lose the dtype through arithmetic).
 F32 = npt.NDArray[Any]
-ENVIRONMENTS = ("urban", "suburban", "rural", "motorway")
-
-
-@dataclass(frozen=True)
-class SceneOptions:
-    """Switches for the scene's parts (all on by default); tests turn parts off to isolate geometry.
-
-    Attributes:
-        silhouettes: distant hills, tree lines and skylines above the true horizon.
-        relief: road slope, banking and vertical curves (off: level road; curves in plan are kept).
-        walls: facades, tree lines and guard rails along the road.
-        objects: poles, signs, trees, parked cars and cars ahead.
-        markings: lane markings, kerbs and verges (off: the whole ground is one material).
-        sky_detail: sun and clouds.
-        weather: fog, dusk and overcast presets (off: clear daylight without haze).
-        post: motion blur, glare, noise, colour model, vignetting (off: plain tone mapping).
-        environment: force one of ``ENVIRONMENTS`` (None: random).
-    """
-
-    silhouettes: bool = True
-    relief: bool = True
-    walls: bool = True
-    objects: bool = True
-    markings: bool = True
-    sky_detail: bool = True
-    weather: bool = True
-    post: bool = True
-    environment: str | None = None
-
-    @classmethod
-    def bare(cls) -> SceneOptions:
-        """Level ground and sky only: the far ground edge is exactly the geometric horizon."""
-        return cls(False, False, False, False, False, False, False, False, "rural")
 
 
 @dataclass(frozen=True)
