@@ -12,7 +12,6 @@ import json
 import math
 import os
 import random
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -50,6 +49,25 @@ from horizon.training.schedule import (
     worker_init,
 )
 from horizon.training.validation import validate
+
+
+def epoch_bar(total: int, initial: int, desc: str, *, quiet: bool) -> Any:
+    """The epoch's step bar on stderr: off when ``quiet``, and off when stderr is no terminal.
+
+    ``disable=None`` is tqdm's own test (``isatty``), so a redirected run (``> log``) writes no
+    carriage-return redraws, only the run's own log lines.
+    """
+    from tqdm import tqdm
+
+    return tqdm(
+        total=total,
+        initial=initial,
+        desc=desc,
+        unit="step",
+        dynamic_ncols=True,
+        mininterval=1.0,
+        disable=True if quiet else None,
+    )
 
 
 class Trainer:
@@ -341,14 +359,11 @@ class Trainer:
             stop_reason = None
             # Fork the workers before the progress bar exists: a forked tqdm lock can deadlock.
             iterator = iter(loader)
-            bar = tqdm(
-                total=self.steps_per_epoch,
-                initial=self.step_in_epoch,
-                desc=f"epoch {self.epoch + 1}/{self.planned_epochs}",
-                unit="step",
-                dynamic_ncols=True,
-                mininterval=1.0 if sys.stderr.isatty() else 30.0,
-                disable=args.quiet,
+            bar = epoch_bar(
+                self.steps_per_epoch,
+                self.step_in_epoch,
+                f"epoch {self.epoch + 1}/{self.planned_epochs}",
+                quiet=args.quiet,
             )
             while self.step_in_epoch < self.steps_per_epoch:
                 tic = time.perf_counter()
