@@ -22,6 +22,7 @@ import argparse
 import csv
 import datetime as dt
 import math
+import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from importlib import resources
@@ -39,6 +40,7 @@ FloatArray = npt.NDArray[np.float64]
 PAPER_PADDED_SIZE = (1250, 380)
 PAPER_SCALE = 0.5
 SPLITS = ("train", "val", "test", "all")
+PRESENT = "present"  # every drive folder found under --raw, in or out of the split table
 CALIBRATION_FILES = ("calib_cam_to_cam.txt", "calib_velo_to_cam.txt", "calib_imu_to_velo.txt")
 
 
@@ -418,6 +420,71 @@ def _date_dir(raw: Path, date: str) -> Path:
     return raw / date
 
 
+@dataclass(frozen=True)
+class DriveToBuild:
+    """One sequence to write: a drive folder and the frames of it to take.
+
+    ``frames`` is ``None`` for every frame present (``--split present``), else the half-open frame
+    range of a split-table row. ``split`` is the drive's KITTI Horizon split, or ``"none"`` for a
+    drive the table does not list.
+    """
+
+    split: str
+    date: str
+    drive: str
+    sequence_name: str
+    frames: tuple[int, int] | None
+
+    @property
+    def folder_name(self) -> str:
+        return f"{self.date}_drive_{self.drive}_sync"
+
+    @classmethod
+    def from_entry(cls, entry: SplitEntry) -> DriveToBuild:
+        stop = entry.start_frame + entry.n_frames
+        return cls(
+            entry.split, entry.date, entry.drive, entry.sequence_name, (entry.start_frame, stop)
+        )
+
+
+_DRIVE_FOLDER = re.compile(r"(\d{4}_\d{2}_\d{2})_drive_(\d{4})_sync")
+
+
+def present_drives(raw: Path) -> list[DriveToBuild]:
+    """Every ``DATE/DATE_drive_NNNN_sync`` folder under ``raw`` that holds camera-2 images.
+
+    Each drive becomes one sequence of all its frames present, whether or not the KITTI Horizon
+    table lists it (its split is recorded, ``"none"`` when unlisted).
+
+    Args:
+        raw: a KITTI raw root (``DATE/..._sync``) or one date folder.
+
+    Raises:
+        DatasetError: when a drive folder sits under another date's folder, or none is found.
+    """
+    splits = {(e.date, e.drive): e.split for e in load_split("all")}
+    date_dirs = [raw] if (raw / CALIBRATION_FILES[0]).exists() else sorted(raw.iterdir())
+    drives: list[DriveToBuild] = []
+    for date_dir in date_dirs:
+        if not date_dir.is_dir():
+            continue
+        for folder in sorted(date_dir.iterdir()):
+            match = _DRIVE_FOLDER.fullmatch(folder.name)
+            if match is None or not (folder / "image_02" / "data").is_dir():
+                continue
+            date, drive = match.groups()
+            if date != date_dir.name:
+                raise DatasetError(
+                    f"{folder}: a drive of {date} under the folder of {date_dir.name}; "
+                    "each date has its own calibration, so move it to its own date folder"
+                )
+            name = f"{date}_drive_{drive}"
+            drives.append(DriveToBuild(splits.get((date, drive), "none"), date, drive, name, None))
+    if not drives:
+        raise DatasetError(f"{raw}: no DATE/DATE_drive_NNNN_sync folder with image_02/data")
+    return drives
+
+
 def build(
     raw: Path,
     out: Path,
@@ -425,12 +492,13 @@ def build(
     fmt: PaperFormat | None = None,
     log: Callable[[str], None] = print,
 ) -> dict[str, int]:
-    """Build the KITTI Horizon dataset for every split entry present under ``raw``.
+    """Build the KITTI Horizon dataset for every split entry (or every drive) present under ``raw``.
 
     Args:
         raw: KITTI raw root (holding ``DATE/DATE_drive_NNNN_sync``) or one date folder.
         out: output dataset folder; replaced atomically (a temporary sibling, then rename).
-        split: which split entries to build.
+        split: which split entries to build, or ``present`` for every drive folder under ``raw``
+            with all its frames (in or out of the split table and its frame ranges).
         fmt: padding and scale (default: the paper's 1250x380 pad, scale 0.5).
         log: where progress and skipped drives are reported.
 
@@ -441,16 +509,20 @@ def build(
         DatasetError: when no drive of the split is present, or a file is missing or malformed.
     """
     fmt = fmt or PaperFormat()
-    entries = load_split(split)
-    present = [e for e in entries if (_date_dir(raw, e.date) / e.folder_name).is_dir()]
-    missing = [e for e in entries if e not in present]
-    if missing:
-        log(f"skipping {len(missing)} drive(s) of split {split!r} not under {raw}:")
-        log("  " + " ".join(f"{e.date}/{e.drive}" for e in missing))
-    if not present:
-        raise DatasetError(
-            f"{raw}: none of the {len(entries)} drives of split {split!r} are present"
-        )
+    if split == PRESENT:
+        present = present_drives(raw)
+    else:
+        entries = load_split(split)
+        found = [e for e in entries if (_date_dir(raw, e.date) / e.folder_name).is_dir()]
+        missing = [e for e in entries if e not in found]
+        if missing:
+            log(f"skipping {len(missing)} drive(s) of split {split!r} not under {raw}:")
+            log("  " + " ".join(f"{e.date}/{e.drive}" for e in missing))
+        if not found:
+            raise DatasetError(
+                f"{raw}: none of the {len(entries)} drives of split {split!r} are present"
+            )
+        present = [DriveToBuild.from_entry(e) for e in found]
     written: dict[str, int] = {}
     with building_dataset(out) as tmp:
         calibrations: dict[str, Calibration] = {}
@@ -464,7 +536,7 @@ def build(
                 tmp / entry.sequence_name,
                 entry.sequence_name,
                 fmt,
-                (entry.start_frame, entry.start_frame + entry.n_frames),
+                entry.frames,
                 log,
             )
             if n:
@@ -497,7 +569,12 @@ def format_from_args(args: argparse.Namespace) -> PaperFormat:
 def configure_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--raw", type=Path, required=True, help="KITTI raw root (DATE/..._sync)")
     parser.add_argument("--out", type=Path, required=True, help="output dataset folder")
-    parser.add_argument("--split", choices=SPLITS, default="all")
+    parser.add_argument(
+        "--split",
+        choices=(*SPLITS, PRESENT),
+        default="all",
+        help="KITTI Horizon split entries to build, or 'present': every drive folder, all frames",
+    )
     add_format_arguments(parser)
 
 
