@@ -9,16 +9,20 @@
 #   MODEL=... SINGLE=... NAME=... SINGLE_NAME=... [PREV_LABEL=stage-11 PREV=...] \
 #     [PREV_TWIN_LABEL=stage-6 PREV_TWIN=... (unset or empty: no previous twin)] \
 #     THREADS=2 docs/results/evaluate_campaign.sh
+#   (a superseded twin: PREV_TWIN="$(.venv/bin/python docs/results/campaign_files.py stage6_single.onnx)")
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 MODEL=${MODEL:-models/default.onnx}
 SINGLE=${SINGLE:-models/single.onnx}
 NAME=${NAME:-naive_effnet s12}
 SINGLE_NAME=${SINGLE_NAME:-single_effnet s9}
-STAGE1=${STAGE1:-models/campaign/stage1_default.onnx}
-STAGE1_TWIN=${STAGE1_TWIN:-models/campaign/stage1_single.onnx}
+# Superseded files: models/campaign/ if still there, else runs/recovered/, else recovered from git
+# commit 20d642f03c55 (campaign_files.py; it stops this script, naming what it tried, if none is).
+campaign_file() { .venv/bin/python docs/results/campaign_files.py "$1"; }
+STAGE1=${STAGE1:-$(campaign_file stage1_default.onnx)}
+STAGE1_TWIN=${STAGE1_TWIN:-$(campaign_file stage1_single.onnx)}
 PREV_LABEL=${PREV_LABEL:-stage-11}
-PREV=${PREV:-models/campaign/stage11_default.onnx}
+PREV=${PREV:-$(campaign_file stage11_default.onnx)}
 PREV_TWIN_LABEL=${PREV_TWIN_LABEL:-stage-6}
 PREV_TWIN=${PREV_TWIN:-}
 K=data_cache/kitti/original O=data_cache/odometry/original OP=data_cache/odometry/paper
