@@ -12,6 +12,7 @@ York Urban training half rotated on the fly) when present, else a small generate
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -23,7 +24,7 @@ import cv2
 import numpy as np
 import torch
 
-from horizon.data.datasets import ClipDataset, DataSpec, parse_spec
+from horizon.data.datasets import ClipDataset, parse_spec
 from horizon.data.labels import FrameLabel, write_labels
 from horizon.geometry import Intrinsics, Pose, horizon_from_pose
 
@@ -105,7 +106,7 @@ def main(argv: list[str] | None = None) -> int:
             specs = [parse_spec(s) for s in args.data]
         else:
             specs = [parse_spec(s) for s in DEFAULT_MIX]
-            specs = [DataSpec(REPO / s.path, s.weight, s.rotate) for s in specs]
+            specs = [dataclasses.replace(s, path=REPO / s.path) for s in specs]
             if not all(s.path.exists() for s in specs):
                 specs = [parse_spec(s) for s in generated_dataset(Path(tmp))]
 

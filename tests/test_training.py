@@ -647,3 +647,17 @@ def test_temporal_prefix_keeps_the_term_off_the_other_parameters(
         training.main(_argv(tiny, tmp_path / "bad", "--temporal-prefix", "lstm."))
     with pytest.raises(training.TrainingError, match="no trainable parameter"):
         training.main(_argv(tiny, tmp_path / "bad", *term, "--temporal-prefix", "nothing."))
+
+
+def test_imu_sources_replay_a_recorded_drive_and_resume_only_with_it(
+    tiny: Path, tmp_path: Path, kitti_raw: Path
+) -> None:
+    drive = kitti_raw / "2011_09_26" / "2011_09_26_drive_0009_sync"
+    out = tmp_path / "run"
+    argv = _argv(tiny, out, "--max-steps", "1", "--motion-from", str(drive))
+    argv[argv.index("--data") + 2] = f"imu:{tiny / 'train'}:0.5"
+    assert training.main(argv) == 0
+    assert (out / "last.pt").exists()
+    without = [a for a in argv if a not in ("--motion-from", str(drive))] + ["--resume"]
+    with pytest.raises(training.TrainingError, match="motion_from"):
+        training.main(without)

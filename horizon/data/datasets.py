@@ -16,7 +16,7 @@ Labels in the input canvas use the normalised form of :mod:`horizon.geometry` (`
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -50,27 +50,44 @@ CLIP_TRAJECTORY = rotation.TrajectoryConfig(
 )
 
 
+# A replayed recording's clip also gets one fixed mount error, drawn per clip up to these angles
+# (roll, pitch, yaw in degrees): the unseen camera and mount of a user's dashcam.
+MOUNT_DEG = (8.0, 8.0, 2.0)
+PREFIXES = ("rotate:", "imu:")
+
+
 @dataclass(frozen=True)
 class DataSpec:
-    """One training source: a label-format dataset folder, its mixing weight, and whether to rotate."""
+    """One training source: a label-format dataset folder, its mixing weight, and its motion.
+
+    ``rotate`` sources see each clip through a sampled camera trajectory; ``imu`` sources replay a
+    window of a recorded camera's roll and pitch (OXTS, given to :class:`ClipDataset` as
+    ``motions``) after a fixed random mount error per clip. Either turns stills into clips.
+    """
 
     path: Path
     weight: float = 1.0
     rotate: bool = False
+    imu: bool = False
+
+    @property
+    def moves(self) -> bool:
+        """Whether the source gets virtual camera motion (so stills become clips)."""
+        return self.rotate or self.imu
 
     def __str__(self) -> str:
-        prefix = "rotate:" if self.rotate else ""
+        prefix = "imu:" if self.imu else "rotate:" if self.rotate else ""
         return f"{prefix}{self.path}:{self.weight:g}"
 
 
 def parse_spec(text: str) -> DataSpec:
-    """Parse ``PATH[:weight]`` or ``rotate:PATH[:weight]``.
+    """Parse ``PATH[:weight]``, ``rotate:PATH[:weight]`` or ``imu:PATH[:weight]``.
 
     Raises:
         DatasetError: when the weight is not a positive number.
     """
-    rotate = text.startswith("rotate:")
-    body = text[len("rotate:") :] if rotate else text
+    prefix = next((p for p in PREFIXES if text.startswith(p)), "")
+    body = text[len(prefix) :]
     weight = 1.0
     head, sep, tail = body.rpartition(":")
     if sep and head:
@@ -83,7 +100,26 @@ def parse_spec(text: str) -> DataSpec:
         raise DatasetError(f"data spec {text!r}: no path")
     if not (math.isfinite(weight) and weight > 0):
         raise DatasetError(f"data spec {text!r}: weight must be a positive number, got {weight}")
-    return DataSpec(Path(body), weight, rotate)
+    return DataSpec(Path(body), weight, rotate=prefix == "rotate:", imu=prefix == "imu:")
+
+
+def recorded_runs(labels: Sequence[FrameLabel]) -> list[tuple[FrameLabel, ...]]:
+    """Split a sequence's frames where the recording has a gap.
+
+    A frame follows the one before it when its recorded frame number (``extra["kitti_frame"]``,
+    else the label's ``frame``) is one more: KITTI stills placed at their raw drive and frame sit
+    far apart in one folder, and no clip may pretend they were filmed in a row.
+    """
+    runs: list[list[FrameLabel]] = []
+    previous: int | None = None
+    for label in labels:
+        recorded = label.extra.get("kitti_frame", label.frame)
+        number = int(recorded) if isinstance(recorded, int | float | str) else label.frame
+        if previous is None or number != previous + 1:
+            runs.append([])
+        runs[-1].append(label)
+        previous = number
+    return [tuple(run) for run in runs]
 
 
 def load_rgb(path: Path) -> UInt8Image:
@@ -225,6 +261,14 @@ class ClipDataset(Dataset[dict[str, Any]]):
         augment_config: augmentation ranges.
         cache_mb: decoded frames kept in memory per process (decoding dominates the loader's
             time); frames beyond the budget are decoded each time. 0 disables the cache.
+        motions: recorded cameras' up vectors, each ``(N, 3)`` (e.g.
+            :func:`horizon.data.kitti.drive_up_vectors`), that ``imu`` sources replay.
+        mount_deg: an ``imu`` clip's fixed mount error is drawn uniformly within +- these
+            (roll, pitch, yaw) degrees.
+
+    Raises:
+        DatasetError: for an empty or clip-less source, or an ``imu`` source without a recorded
+            motion of at least ``clip_length`` frames.
     """
 
     def __init__(
@@ -240,6 +284,8 @@ class ClipDataset(Dataset[dict[str, Any]]):
         pad_value: int = 127,
         augment_config: AugmentConfig = PAPER,
         cache_mb: float = 512.0,
+        motions: Sequence[npt.ArrayLike] = (),
+        mount_deg: tuple[float, float, float] = MOUNT_DEG,
     ) -> None:
         if clip_length < 1:
             raise DatasetError(f"clip_length must be >= 1, got {clip_length}")
@@ -255,12 +301,20 @@ class ClipDataset(Dataset[dict[str, Any]]):
         self.pad_value = pad_value
         self.augment_config = augment_config
         self.cache_bytes = int(cache_mb * 2**20)
+        self.motions = [np.asarray(m, dtype=np.float64).reshape(-1, 3) for m in motions]
+        self.motions = [m for m in self.motions if len(m) >= clip_length]
+        self.mount_deg = tuple(float(a) for a in mount_deg)
+        if any(spec.imu for spec in specs) and not self.motions:
+            raise DatasetError(
+                f"an imu: source needs a recorded motion of at least {clip_length} frames "
+                f"(got {len(motions)} motion(s), none long enough): pass --motion-from DRIVE"
+            )
         self._cache: dict[Path, UInt8Image] = {}
         self._cached_bytes = 0
         self.sequences: list[list[_Sequence]] = []
         self.natural: list[list[_Clip]] = []
         for index, spec in enumerate(self.specs):
-            seqs = [_Sequence(f, tuple(read_labels(f))) for f in find_sequences(spec.path)]
+            seqs = self._sequences(spec)
             self.sequences.append(seqs)
             clips = self._natural_clips(index, spec, seqs)
             if not clips:
@@ -276,11 +330,23 @@ class ClipDataset(Dataset[dict[str, Any]]):
         self.items: list[tuple[_Clip, int]] = []
         self.set_epoch(0)
 
+    def _sequences(self, spec: DataSpec) -> list[_Sequence]:
+        """The spec's sequences, split at gaps in the recording; for a moving source, a piece
+        shorter than a clip becomes stills (one sequence per frame)."""
+        out = []
+        for folder in find_sequences(spec.path):
+            for run in recorded_runs(read_labels(folder)):
+                if spec.moves and 1 < len(run) < self.clip_length:
+                    out += [_Sequence(folder, (label,)) for label in run]
+                else:
+                    out.append(_Sequence(folder, run))
+        return out
+
     def _natural_clips(self, index: int, spec: DataSpec, seqs: list[_Sequence]) -> list[_Clip]:
         clips = []
         for s, seq in enumerate(seqs):
             n = len(seq.labels)
-            if n == 1 and spec.rotate:
+            if n == 1 and spec.moves:
                 clips.append(_Clip(index, s, 0))
                 continue
             clips += [
@@ -315,7 +381,7 @@ class ClipDataset(Dataset[dict[str, Any]]):
         out = []
         for s, seq in enumerate(self.sequences[index]):
             n = len(seq.labels)
-            if n == 1 and self.specs[index].rotate:
+            if n == 1 and self.specs[index].moves:
                 out.append(_Clip(index, s, 0))
                 continue
             if n < self.clip_length:
@@ -375,6 +441,9 @@ class ClipDataset(Dataset[dict[str, Any]]):
             trajectory = rotation.sample_trajectory(rng, s_len, CLIP_TRAJECTORY)
             rotations = [rotation.camera_rotation(*row) for row in trajectory]
             fill = rotation.sample_fill(rng)
+        elif spec.imu:
+            rotations = list(self._replayed_motion(rng))
+            fill = rotation.sample_fill(rng)
         aug = (
             sample_augmentation(rng, self.input_width, self.input_height, self.augment_config)
             if self.augment
@@ -400,9 +469,17 @@ class ClipDataset(Dataset[dict[str, Any]]):
             "offset": torch.from_numpy(offsets),
             "slope": torch.from_numpy(slopes),
             "up": torch.from_numpy(ups),
-            "source": labels[0].source + ("+rotate" if spec.rotate else ""),
+            "source": labels[0].source + ("+rotate" if spec.rotate else "+imu" if spec.imu else ""),
             "sequence": seq.labels[0].sequence,
         }
+
+    def _replayed_motion(self, rng: np.random.Generator) -> FloatArray:
+        """``(S, 3, 3)``: a random window of a recorded motion after one random mount error."""
+        motion = self.motions[int(rng.integers(len(self.motions)))]
+        start = int(rng.integers(0, len(motion) - self.clip_length + 1))
+        moves = rotation.motion_rotations(motion[start : start + self.clip_length])
+        roll, pitch, yaw = (float(rng.uniform(-a, a)) for a in self.mount_deg)
+        return moves @ rotation.camera_rotation(roll, pitch, yaw)
 
 
 @dataclass(frozen=True)

@@ -21,6 +21,8 @@ from horizon.training.errors import TrainingError
 RESUME_KEYS = (
     "preset",
     "data",
+    "motion_from",
+    "mount_deg",
     "epochs",
     "batch_sequences",
     "clip_length",

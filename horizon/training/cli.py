@@ -22,7 +22,22 @@ def build_parser() -> argparse.ArgumentParser:
         nargs="+",
         required=True,
         metavar="SPEC",
-        help="PATH[:weight] or rotate:PATH[:weight]",
+        help="PATH[:weight], rotate:PATH[:weight] or imu:PATH[:weight] (replays --motion-from)",
+    )
+    parser.add_argument(
+        "--motion-from",
+        nargs="+",
+        default=[],
+        metavar="DRIVE",
+        help="KITTI raw drive folders whose OXTS motion imu: sources replay",
+    )
+    parser.add_argument(
+        "--mount-deg",
+        nargs=3,
+        type=float,
+        default=None,
+        metavar=("ROLL", "PITCH", "YAW"),
+        help="imu: clips' fixed mount error range, +- degrees (default 8 8 2)",
     )
     parser.add_argument("--val", nargs="*", default=[], metavar="SPEC", help="validation datasets")
     parser.add_argument("--val-max-sequences", type=int, default=0, help="per spec; 0 = all")

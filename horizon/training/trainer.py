@@ -150,8 +150,10 @@ class Trainer:
         frozen = freeze_parameters(self.model, args.freeze_prefix)
         config = self.model.config
 
-        from horizon.data.datasets import ClipDataset, parse_spec
+        from horizon.data.datasets import MOUNT_DEG, ClipDataset, parse_spec
+        from horizon.data.kitti import drive_up_vectors
 
+        motions = [drive_up_vectors(Path(drive)) for drive in args.motion_from]
         self.dataset = ClipDataset(
             [parse_spec(spec) for spec in args.data],
             clip_length=args.clip_length,
@@ -162,6 +164,8 @@ class Trainer:
             seed=args.seed,
             clips_per_epoch=args.clips_per_epoch,
             cache_mb=args.cache_mb,
+            motions=motions,
+            mount_deg=tuple(args.mount_deg) if args.mount_deg else MOUNT_DEG,
         )
         if args.preload:
             cached = self.dataset.preload()

@@ -95,3 +95,9 @@ def read_image(path: Path) -> npt.NDArray[np.uint8]:
     if image is None:
         raise AssertionError(f"{path}: cannot read image")
     return np.asarray(image, dtype=np.uint8)
+
+
+def recorded_motion(n: int = 40) -> np.ndarray:
+    """Up vectors of a made-up recording: the camera rolls and pitches a few degrees."""
+    poses = [Pose(2.0 * np.sin(k / 6.0), 1.5 * np.cos(k / 9.0) - 1.5) for k in range(n)]
+    return np.stack([pose.up() for pose in poses])

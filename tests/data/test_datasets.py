@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from data_frames import measure_edge, write_sequence
+from data_frames import measure_edge, recorded_motion, write_sequence
 
 from horizon.data.augment import AugmentConfig
 from horizon.data.datasets import ClipDataset, DataSpec, iter_eval_sequences, parse_spec
@@ -41,15 +41,23 @@ def test_clip_items_follow_the_contract(make_dataset: Callable[..., Path]) -> No
 
 
 @pytest.mark.parametrize("augment", [False, True])
-@pytest.mark.parametrize("rotate", [False, True])
+@pytest.mark.parametrize("motion", ["none", "rotate", "imu"])
 def test_clip_labels_match_the_clip_pixels(
-    make_dataset: Callable[..., Path], augment: bool, rotate: bool
+    make_dataset: Callable[..., Path], augment: bool, motion: str
 ) -> None:
     root = make_dataset(1, 8)
-    spec = DataSpec(root, 1.0, rotate)
+    spec = DataSpec(root, 1.0, rotate=motion == "rotate", imu=motion == "imu")
     no_cutout = AugmentConfig(cutout_probability=0.0)
     ds = ClipDataset(
-        [spec], 4, 160, 80, fit="resize", augment=augment, seed=1, augment_config=no_cutout
+        [spec],
+        4,
+        160,
+        80,
+        fit="resize",
+        augment=augment,
+        seed=1,
+        augment_config=no_cutout,
+        motions=[recorded_motion()],
     )
     for i in range(len(ds)):
         item = ds[i]
