@@ -14,11 +14,35 @@ import logging
 from service.connection import Disconnected, SocketSession
 from service.logs import log_event
 from service.pipeline import Control
-from service.protocol import ConfiguredMessage, IntrinsicsModel, StoppedMessage
+from service.protocol import (
+    CalibrationConfigModel,
+    CalibrationOption,
+    ConfiguredMessage,
+    IntrinsicsModel,
+    StoppedMessage,
+)
 from service.registry import CLOSE_GOING_AWAY, CLOSE_NORMAL
-from service.stream import UNSET
+from service.stream import UNSET, StreamState
 
 logger = logging.getLogger("service.stream")
+
+
+def apply_calibration_option(stream: StreamState, option: CalibrationOption) -> None:
+    """A ``start``/``config`` message's ``calibration`` applied to the stream."""
+    stream.configure_calibration(
+        enabled=option.enabled,
+        time_constant_frames=option.time_constant_frames,
+        mount=None if option.mount is None else option.mount.to_prior(),
+    )
+
+
+def calibration_config(stream: StreamState) -> CalibrationConfigModel:
+    """What ``configured`` says about the stream's calibration."""
+    if stream.calibration is None:
+        return CalibrationConfigModel(enabled=False)
+    return CalibrationConfigModel(
+        enabled=True, time_constant_frames=stream.calibration.params.time_constant_frames
+    )
 
 
 async def apply_control(session: SocketSession, item: Control) -> bool:
@@ -41,11 +65,14 @@ async def apply_control(session: SocketSession, item: Control) -> bool:
             if "drop_policy" in fields and config.drop_policy is not None
             else UNSET,
         )
+        if config.calibration is not None:
+            apply_calibration_option(stream, config.calibration)
         await session.send(
             ConfiguredMessage(
                 smoothing=stream.smoothing,
                 intrinsics=IntrinsicsModel.of(stream.intrinsics) if stream.intrinsics else None,
                 drop_policy=stream.drop_policy,
+                calibration=calibration_config(stream),
             )
         )
         return False

@@ -7,6 +7,11 @@ frames are encoded images. Server -> client: ``started``, ``horizon``, ``dropped
 paper's ``[sin t, cos t, -(W/2) sin t - omega cos t]``, ``offset_px`` = the line's y at the centre
 column minus ``H/2`` (positive below the centre), ``slope_deg`` = ``degrees(theta)`` (positive when
 the line rises to the right).
+
+Calibration (:mod:`horizon.calibration`, on by default): ``start`` and ``config`` may carry
+``"calibration": {"enabled": bool, "time_constant_frames": float, "mount": {"roll_deg", "pitch_deg",
+"sd_deg"}}`` (every part optional); each ``horizon`` answer then carries ``calibrated`` (a line ``H``,
+the fused estimate) and ``mount`` (the mount estimate after the frame). REST answers have neither.
 """
 
 from __future__ import annotations
@@ -16,6 +21,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter
 
+from horizon.calibration import CalibratedPose, CalibrationStatus, MountPrior
 from horizon.geometry import Horizon, Intrinsics
 from service.settings import DropPolicy
 from service.stream import HorizonEstimate
@@ -52,6 +58,30 @@ class IntrinsicsModel(BaseModel):
         return cls(fx=intrinsics.fx, fy=intrinsics.fy, cx=intrinsics.cx, cy=intrinsics.cy)
 
 
+class MountModel(BaseModel):
+    """A known mount to start the estimator from (degrees, :mod:`horizon.geometry` signs)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    roll_deg: Annotated[float, Field(gt=-90.0, lt=90.0, allow_inf_nan=False)] = 0.0
+    pitch_deg: Annotated[float, Field(gt=-90.0, lt=90.0, allow_inf_nan=False)] = 0.0
+    sd_deg: Annotated[float, Field(gt=0.0, le=90.0, allow_inf_nan=False)] = 1.0
+
+    def to_prior(self) -> MountPrior:
+        return MountPrior(self.roll_deg, self.pitch_deg, self.sd_deg)
+
+
+class CalibrationOption(BaseModel):
+    """``calibration`` of ``start``/``config``: on or off, the mount's time constant (frames), a
+    known mount to start from (restarts the estimate)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    enabled: bool | None = None
+    time_constant_frames: Annotated[float, Field(ge=1.0, le=1e6, allow_inf_nan=False)] | None = None
+    mount: MountModel | None = None
+
+
 class StartMessage(BaseModel):
     """Optional first message; ``stream_id`` + ``resume_token`` resume a disconnected stream."""
 
@@ -61,6 +91,7 @@ class StartMessage(BaseModel):
     intrinsics: IntrinsicsModel | None = None
     smoothing: Smoothing | None = None
     drop_policy: DropPolicy | None = None
+    calibration: CalibrationOption | None = None
 
 
 class MetaMessage(BaseModel):
@@ -78,12 +109,13 @@ class ResetMessage(BaseModel):
 
 
 class ConfigMessage(BaseModel):
-    """Change smoothing, intrinsics (``null``: back to the default) or drop policy."""
+    """Change smoothing, intrinsics (``null``: back to the default), drop policy or calibration."""
 
     type: Literal["config"]
     smoothing: Smoothing | None = None
     intrinsics: IntrinsicsModel | None = None
     drop_policy: DropPolicy | None = None
+    calibration: CalibrationOption | None = None
 
 
 class StopMessage(BaseModel):
@@ -129,6 +161,29 @@ class PoseModel(BaseModel):
     up: tuple[float, float, float]
     roll_deg: float
     pitch_deg: float
+
+
+class MountEstimateModel(BaseModel):
+    """The stream's mount estimate after a frame: roll and pitch (degrees), their sds, the frames
+    it rests on, and ``calibrating`` / ``calibrated`` (both sds under 0.5 degrees)."""
+
+    roll_deg: float
+    pitch_deg: float
+    roll_sd_deg: float
+    pitch_sd_deg: float
+    frames: int
+    status: CalibrationStatus
+
+    @classmethod
+    def of(cls, pose: CalibratedPose) -> MountEstimateModel:
+        return cls(
+            roll_deg=pose.mount_roll_deg,
+            pitch_deg=pose.mount_pitch_deg,
+            roll_sd_deg=pose.mount_roll_sd_deg,
+            pitch_sd_deg=pose.mount_pitch_sd_deg,
+            frames=pose.frames,
+            status=pose.status,
+        )
 
 
 class ModelInfo(BaseModel):
@@ -184,6 +239,8 @@ class HorizonMessage(BaseModel):
     image_size: tuple[int, int]
     horizon: HorizonModel
     smoothed: HorizonModel
+    calibrated: HorizonModel | None = None
+    mount: MountEstimateModel | None = None
     pose: PoseModel
     latency_ms: float
     timings_ms: TimingsModel | None = None
@@ -196,11 +253,19 @@ class DroppedMessage(BaseModel):
     seq: Any = None
 
 
+class CalibrationConfigModel(BaseModel):
+    """A stream's calibration settings (``configured.calibration``)."""
+
+    enabled: bool
+    time_constant_frames: float | None = None
+
+
 class ConfiguredMessage(BaseModel):
     type: Literal["configured"] = "configured"
     smoothing: float
     intrinsics: IntrinsicsModel | None
     drop_policy: DropPolicy
+    calibration: CalibrationConfigModel | None = None
 
 
 class ErrorMessage(BaseModel):
@@ -259,6 +324,8 @@ def horizon_message(
         image_size=(estimate.width, estimate.height),
         horizon=HorizonModel.of(estimate.raw),
         smoothed=HorizonModel.of(estimate.smoothed),
+        calibrated=None if estimate.calibrated is None else HorizonModel.of(estimate.calibrated),
+        mount=None if estimate.mount is None else MountEstimateModel.of(estimate.mount),
         pose=pose_model(estimate),
         latency_ms=latency_ms,
         timings_ms=timings_ms,

@@ -31,7 +31,7 @@ from horizon.geometry import GeometryError
 from service.auth import key_is_valid, request_key
 from service.connection import Disconnected
 from service.context import ServiceContext
-from service.controls import apply_control
+from service.controls import apply_calibration_option, apply_control
 from service.images import ImageError, ImageTooLarge
 from service.logs import log_event
 from service.pipeline import Control, FramePipeline, Outcome, QueuedFrame
@@ -182,6 +182,7 @@ class StreamSession:
                 engine.zero_state(),
                 smoothing=settings.smoothing,
                 drop_policy=settings.drop_policy,
+                calibration=settings.calibration_params(),
             )
 
         stream_id = start.stream_id if start else None
@@ -193,6 +194,8 @@ class StreamSession:
                 intrinsics=UNSET if start.intrinsics is None else start.intrinsics.to_intrinsics(),
                 drop_policy=UNSET if start.drop_policy is None else start.drop_policy,
             )
+            if start.calibration is not None:
+                apply_calibration_option(stream, start.calibration)
         return stream, resumed
 
     # -- sending ----------------------------------------------------------------------------------

@@ -8,6 +8,7 @@ from typing import Annotated, Literal
 from pydantic import Field, field_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
+from horizon.calibration import CalibrationParams
 from horizon.smoothing import DEFAULT_SMOOTHING
 
 DropPolicy = Literal["latest", "none"]
@@ -74,6 +75,17 @@ class Settings(BaseSettings):
         "warm-started average is 1/alpha frames long (horizon.smoothing.exponential_smoothing)",
     )
     drop_policy: DropPolicy = "latest"
+    calibration: bool = Field(
+        default=True,
+        description="learn each stream's camera mount online and answer a calibrated line "
+        "(horizon.calibration; a stream's start/config may turn it off)",
+    )
+    calibration_time_constant_frames: float = Field(
+        default=CalibrationParams().time_constant_frames,
+        ge=1.0,
+        description="the mount estimate's memory in frames (chosen on the validation drives, "
+        "docs/results/calibration/fit.py)",
+    )
     max_in_flight: int = Field(
         default=2, ge=1, description="frames received but unanswered, per stream"
     )
@@ -117,3 +129,9 @@ class Settings(BaseSettings):
         if isinstance(value, str):
             return [key.strip() for key in value.split(",") if key.strip()]
         return value
+
+    def calibration_params(self) -> CalibrationParams | None:
+        """The streams' default mount estimator (None: calibration off)."""
+        if not self.calibration:
+            return None
+        return CalibrationParams(time_constant_frames=self.calibration_time_constant_frames)

@@ -17,6 +17,12 @@ Definitions (conventions of :mod:`horizon.geometry`):
   (:func:`horizon.smoothing.smoothing_weight`, the same weights as ``horizon evaluate``'s smoothed
   rows). Normalising by the image height keeps the average meaningful if a stream changes
   resolution. ``reset`` restarts it with the recurrent state.
+* **Calibration** (on by default): the stream's mount estimator (:mod:`horizon.calibration`) is
+  fed every raw line as (roll, pitch) with the stream's intrinsics; its fused pose, drawn back as a
+  line with the same intrinsics, is the **calibrated** line, and its mount (roll, pitch, their sds,
+  the frames it rests on, ``calibrating``/``calibrated``) is reported with each answer. ``reset``
+  returns it to its start point (a client-given mount, or level with a wide sd); a resumed stream
+  keeps it; a frame that fails anywhere leaves it as it was.
 * **Pose** comes from the smoothed line and the stream's intrinsics; without intrinsics the default is
   ``Intrinsics.default_for(W, H)``: square pixels, principal point at the image centre, 60 degrees
   horizontal field of view.
@@ -24,10 +30,19 @@ Definitions (conventions of :mod:`horizon.geometry`):
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
+from horizon.calibration import (
+    CalibratedPose,
+    CalibrationError,
+    CalibrationParams,
+    CalibrationState,
+    MountPrior,
+    calibrated_line,
+    step,
+)
 from horizon.geometry import (
     FloatArray,
     GeometryError,
@@ -61,6 +76,8 @@ class HorizonEstimate:
         up: unit up vector (camera frame) from ``smoothed`` and ``intrinsics``.
         pose: roll and pitch from ``up``.
         intrinsics: the intrinsics used for the pose.
+        calibrated: the calibrated line (None when calibration is off).
+        mount: the mount estimate after this frame (None when calibration is off).
     """
 
     frame: int
@@ -71,6 +88,8 @@ class HorizonEstimate:
     up: FloatArray
     pose: Pose
     intrinsics: Intrinsics
+    calibrated: Horizon | None = None
+    mount: CalibratedPose | None = None
 
 
 class StreamState:
@@ -83,6 +102,8 @@ class StreamState:
         smoothing: exponential smoothing alpha in (0, 1]; 1.0 = off.
         intrinsics: the camera's intrinsics in the sent image's pixels, or None for the default.
         drop_policy: ``"latest"`` or ``"none"`` (applied by the websocket handler).
+        calibration: the mount estimator's constants, or None for calibration off.
+        mount: a known mount to start the estimator from (None: level, wide sd).
     """
 
     def __init__(
@@ -93,6 +114,8 @@ class StreamState:
         smoothing: float = DEFAULT_SMOOTHING,
         intrinsics: Intrinsics | None = None,
         drop_policy: DropPolicy = "latest",
+        calibration: CalibrationParams | None = None,
+        mount: MountPrior | None = None,
     ) -> None:
         self.stream_id = stream_id
         self.resume_token = resume_token
@@ -107,6 +130,9 @@ class StreamState:
         self.errors = 0
         self._smoothed: tuple[float, float] | None = None
         self._smoothed_frames = 0  # frames in the average since the start or the last reset
+        self.calibration: CalibrationState | None = (
+            None if calibration is None else CalibrationState.start(calibration, mount)
+        )
 
     # -- counters ---------------------------------------------------------------------------------
     def next_frame(self) -> int:
@@ -127,6 +153,32 @@ class StreamState:
         self.recurrent = tuple(a.copy() for a in self._initial)
         self._smoothed = None
         self._smoothed_frames = 0
+        if self.calibration is not None:
+            self.calibration = self.calibration.reset()
+
+    def configure_calibration(
+        self,
+        enabled: bool | None = None,
+        time_constant_frames: float | None = None,
+        mount: MountPrior | None = None,
+    ) -> None:
+        """Turn calibration on or off, change its time constant (the learnt mount is kept) or
+        start it again from a known ``mount``; None leaves a part as it is.
+
+        Raises:
+            CalibrationError: a time constant below 1 frame.
+        """
+        if enabled is False:
+            self.calibration = None
+            return
+        current = self.calibration
+        params = current.params if current is not None else CalibrationParams()
+        if time_constant_frames is not None:
+            params = replace(params, time_constant_frames=float(time_constant_frames))
+        if current is None or mount is not None:
+            self.calibration = CalibrationState.start(params, mount)
+        else:
+            self.calibration = replace(current, params=params)
 
     def configure(
         self,
@@ -179,12 +231,32 @@ class StreamState:
         for array in result.state:
             if not np.all(np.isfinite(array)):
                 raise GeometryError("the model returned a non-finite recurrent state")
+        calibration, mount, calibrated = self.calibration, None, None
+        if calibration is not None:
+            measured = Pose.from_up(up_from_horizon(raw, intrinsics))
+            try:
+                calibration, mount = step(calibration, measured.roll_deg, measured.pitch_deg)
+            except CalibrationError as exc:
+                raise GeometryError(str(exc)) from exc
+            calibrated = calibrated_line(mount, intrinsics, width, height)
         # Commit only now: every step above may raise.
         self.recurrent = result.state
         self._smoothed = smoothed_form
         self._smoothed_frames += 1
+        self.calibration = calibration
         self.frames_processed += 1
-        return HorizonEstimate(frame, int(width), int(height), raw, smoothed, up, pose, intrinsics)
+        return HorizonEstimate(
+            frame,
+            int(width),
+            int(height),
+            raw,
+            smoothed,
+            up,
+            pose,
+            intrinsics,
+            calibrated,
+            mount,
+        )
 
 
 def process_frame(engine: Engine, stream: StreamState, rgb: UInt8Image) -> HorizonEstimate:

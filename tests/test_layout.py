@@ -4,7 +4,8 @@
   (``horizon/cli.py``) names the verbs' modules as strings and imports one only when its verb runs;
   it is the only place in ``horizon/`` that names them.
 * ``service/`` (the product) imports no torch, no ``clients``, and from ``horizon`` only the numpy
-  core: :data:`NUMPY_CORE` (geometry, imaging, model metadata, metrics, smoothing, label files),
+  core: :data:`NUMPY_CORE` (geometry, imaging, model metadata, metrics, smoothing, calibration,
+  label files),
   which itself imports nothing else from ``horizon``.
 * ``clients/`` import no torch and from ``horizon`` only the numpy core; the demo
   (``clients/demo.py``, the program above everything) may also use the data builders
@@ -39,6 +40,7 @@ NUMPY_CORE = frozenset(
         "horizon.model_metadata",
         "horizon.metrics",
         "horizon.smoothing",
+        "horizon.calibration",
         "horizon.data",
         "horizon.data.labels",
     }
