@@ -10,11 +10,19 @@ maximum horizon error ``L_e`` of :func:`horizon.geometry.max_horizon_error` ther
 ``model_smoothed``   its per-frame ``(offset, slope)`` smoothed exponentially, warm-started
                      (:func:`horizon.smoothing.exponential_smoothing`; ``--smoothing``, default
                      :data:`horizon.smoothing.DEFAULT_SMOOTHING`);
+``model_calibrated`` its lines through a fresh mount estimator per sequence, as a stream of the
+                     service computes them (:func:`horizon.calibration.calibrate_sequence`, with
+                     the service's default intrinsics ``Intrinsics.default_for(W, H)``); on in
+                     ``horizon evaluate`` (``--no-calibration``: off), and the frames until the
+                     mount's sd is under 0.5 degrees per sequence;
 ``single``           the single-frame twin (``--single``), and ``single_smoothed``;
 ``training_mean``    the mean training horizon (:class:`horizon.baselines.TrainingMean`);
 ``mount_prior``      a level horizon through the principal point;
 ``vp``               the ``lu-vp-detect`` vanishing-point baseline (``--vp``);
 ``compare:NAME``     any further model files (``--compare NAME=PATH``), e.g. an earlier default.
+
+Every row also gives its mean signed border bias (``bias_left``, ``bias_right``: estimate minus
+truth at ``x = 0`` and ``x = W``, over the image height; positive when the estimate lies below).
 
 Outputs in ``--out``: ``metrics.json``, ``table.md``, ``per_frame.csv``, ``cumulative.png`` and
 ``trajectories/<sequence>.png``.
@@ -30,7 +38,7 @@ import math
 import sys
 import time
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -38,10 +46,12 @@ import numpy as np
 import numpy.typing as npt
 
 from horizon.baselines import TrainingMean, VanishingPointBaseline, mount_prior
+from horizon.calibration import CalibrationParams, calibrate_sequence, frames_to_settle
 from horizon.data.labels import FrameLabel
 from horizon.geometry import (
     Horizon,
     ImageFit,
+    Intrinsics,
     angle_between_deg,
     max_horizon_error,
     up_from_horizon,
@@ -61,6 +71,7 @@ FloatArray = npt.NDArray[np.float64]
 METHOD_LABELS = {
     "model": "{name}",
     "model_smoothed": "{name} + smoothing (α={alpha:g})",
+    "model_calibrated": "{name} + calibration (mount τ={tau:g} frames)",
     "single": "{single}",
     "single_smoothed": "{single} + smoothing (α={alpha:g})",
     "training_mean": "training mean",
@@ -201,9 +212,12 @@ def pose_error_deg(estimate: Horizon, label: FrameLabel) -> float:
 
 def method_metrics(result: MethodResult, sequences: Sequence[EvalSequence]) -> dict[str, Any]:
     """The paper's metrics of one method over all frames of all sequences."""
-    errors, per_sequence, poses = [], [], []
+    errors, per_sequence, poses, left, right = [], [], [], [], []
     for sequence in sequences:
         horizons = result.horizons[sequence.name]
+        for h, label in zip(horizons, sequence.labels, strict=True):
+            left.append((h.y_left - label.y_left) / label.height)
+            right.append((h.y_right - label.y_right) / label.height)
         sequence_errors = [
             max_horizon_error(h, label.horizon)
             for h, label in zip(horizons, sequence.labels, strict=True)
@@ -223,9 +237,26 @@ def method_metrics(result: MethodResult, sequences: Sequence[EvalSequence]) -> d
         "auc_pose": pose_auc(poses),
         "mean_error": float(np.mean(errors)),
         "median_error": float(np.median(errors)),
+        "bias_left": float(np.mean(left)),
+        "bias_right": float(np.mean(right)),
         "n_frames": len(errors),
         "n_sequences": len(per_sequence),
     }
+
+
+def calibrated_result(
+    raw: MethodResult, sequences: Sequence[EvalSequence], params: CalibrationParams
+) -> tuple[MethodResult, dict[str, int | None]]:
+    """The raw lines through a fresh mount estimator per sequence (the service's default
+    intrinsics for each label's image), and the frames each needs until its mount sd is under
+    ``params.calibrated_sd_deg`` (None: never)."""
+    result, settle = MethodResult(), {}
+    for sequence in sequences:
+        lines = raw.horizons[sequence.name]
+        intrinsics = [Intrinsics.default_for(h.width, h.height) for h in lines]
+        result.horizons[sequence.name], poses = calibrate_sequence(lines, intrinsics, params)
+        settle[sequence.name] = frames_to_settle(poses, params.calibrated_sd_deg)
+    return result, settle
 
 
 # -- the run ----------------------------------------------------------------------------------------
@@ -265,6 +296,7 @@ def evaluate_methods(
     cache_dir: str | Path | None = None,
     compare: dict[str, Predictor] | None = None,
     smoothing: float = DEFAULT_SMOOTHING,
+    calibration: CalibrationParams | None = None,
 ) -> dict[str, Any]:
     """Run the model and every baseline on ``data`` and write the outputs into ``out``.
 
@@ -281,6 +313,7 @@ def evaluate_methods(
             unchanged (so the twin can be evaluated while the main model still trains).
         compare: further models by display name, each a row ``compare:NAME`` (unsmoothed).
         smoothing: alpha of the smoothed rows (:func:`horizon.smoothing.exponential_smoothing`).
+        calibration: the mount estimator of the ``model_calibrated`` row (None: no such row).
 
     Returns:
         The ``metrics.json`` document.
@@ -297,6 +330,11 @@ def evaluate_methods(
     if single is not None:
         results["single"], results["single_smoothed"], timing["single"] = _predict_model(
             single, data, smoothing, cache_dir=cache
+        )
+    settle: dict[str, int | None] = {}
+    if calibration is not None:
+        results["model_calibrated"], settle = calibrated_result(
+            results["model"], sequences, calibration
         )
     for other_name, other in (compare or {}).items():
         results[f"compare:{other_name}"], _, timing[other_name] = _predict_model(
@@ -323,6 +361,7 @@ def evaluate_methods(
             name=name or model.name,
             single=single_name or (single.name if single is not None else "single"),
             alpha=smoothing,
+            tau=calibration.time_constant_frames if calibration else 0,
         )
         for key in results
     }
@@ -333,6 +372,9 @@ def evaluate_methods(
         "training_mean": None if train_mean is None else train_mean.to_dict(),
         "smoothing_alpha": smoothing,
         "smoothing": "exponential, warm-started (horizon.smoothing.exponential_smoothing)",
+        "calibration": None
+        if calibration is None
+        else {"params": asdict(calibration), "settle_frames": settle},
         "vp_failures": vp_failures,
         "ms_per_frame": timing,
         "labels": labels,
@@ -386,6 +428,9 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         cache_dir=args.prediction_cache,
         compare=compare,
         smoothing=args.smoothing,
+        calibration=None
+        if args.no_calibration
+        else CalibrationParams(time_constant_frames=args.calibration_time_constant),
     )
 
 
@@ -399,6 +444,26 @@ def markdown_table(document: dict[str, Any], title: str = "") -> str:
         lines += ["", f"Frames of {size} only:", ""]
         lines += _rows(methods, document["labels"])
     notes = []
+    calibration = document.get("calibration")
+    if calibration and calibration.get("settle_frames"):
+        frames = list(calibration["settle_frames"].values())
+        settled = sorted(f for f in frames if f is not None)
+        text = (
+            f"falls under {calibration['params']['calibrated_sd_deg']:g}° after "
+            f"{settled[0]}-{settled[-1]} frames (median {settled[len(settled) // 2]})"
+            if settled
+            else f"stays above {calibration['params']['calibrated_sd_deg']:g}° in every sequence"
+        )
+        unsettled = len(frames) - len(settled)
+        notes.append(
+            f"Calibration: the mount's sd {text}"
+            + (
+                f"; not within {unsettled} of {len(frames)} sequences"
+                if unsettled and settled
+                else ""
+            )
+            + "."
+        )
     if document.get("vp_failures"):
         notes.append(
             f"VP baseline: no triplet found in {document['vp_failures']} frame(s); "
@@ -417,14 +482,15 @@ def markdown_table(document: dict[str, Any], title: str = "") -> str:
 def _rows(methods: dict[str, dict[str, Any]], labels: dict[str, str]) -> list[str]:
     lines = [
         "| method | AUC (%) | AUC, paper code (%) | MSE (×10⁻³) | A_TV (×10⁻³) | pose AUC (%) "
-        "| frames | sequences |",
-        "|---|---|---|---|---|---|---|---|",
+        "| frames | sequences | bias left / right (×10⁻³) |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for key, m in methods.items():
         lines.append(
             f"| {labels[key]} | {100 * m['auc_horizon']:.2f} | "
             f"{100 * m['auc_horizon_paper']:.2f} | {1000 * m['mse']:.3f} | {1000 * m['atv']:.3f} | "
-            f"{100 * m['auc_pose']:.2f} | {m['n_frames']} | {m['n_sequences']} |"
+            f"{100 * m['auc_pose']:.2f} | {m['n_frames']} | {m['n_sequences']} | "
+            f"{1000 * m.get('bias_left', math.nan):+.1f} / {1000 * m.get('bias_right', math.nan):+.1f} |"
         )
     return lines
 
@@ -470,7 +536,11 @@ def _write_plots(
         for key, result in results.items()
     }
     plot_cumulative_histogram(errors, out / "cumulative.png")
-    shown = [k for k in ("model", "model_smoothed", "single", "mount_prior", "vp") if k in results]
+    shown = [
+        k
+        for k in ("model", "model_smoothed", "model_calibrated", "single", "mount_prior", "vp")
+        if k in results
+    ]
     for index, sequence in enumerate(_spread(sequences, max_plots)):
         truth = [label.horizon for label in sequence.labels]
         estimates = {}
@@ -542,6 +612,17 @@ def build_parser() -> argparse.ArgumentParser:
         default=DEFAULT_SMOOTHING,
         help="alpha of the smoothed rows: the newest frame's weight once the average is 1/alpha "
         "frames long (warm-started exponential smoothing; 1 = off)",
+    )
+    parser.add_argument(
+        "--no-calibration",
+        action="store_true",
+        help="leave out the calibrated row (the service's per-stream mount estimate)",
+    )
+    parser.add_argument(
+        "--calibration-time-constant",
+        type=float,
+        default=CalibrationParams().time_constant_frames,
+        help="the mount estimate's memory in frames (horizon.calibration)",
     )
     parser.add_argument("--threads", type=int, default=0, help="torch threads (0: default)")
     return parser

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -155,3 +156,27 @@ def _pose_of(line: Horizon, k: Intrinsics) -> tuple[float, float]:
 
     pose = measure(line, k)
     return pose.roll_deg, pose.pitch_deg
+
+
+def test_evaluate_gains_a_calibrated_row_with_bias_and_settling(tmp_path: Path) -> None:
+    from test_evaluation import ConstantPredictor, _write_pitch_dataset
+
+    from horizon import evaluation
+
+    data = _write_pitch_dataset(tmp_path / "data", [[2.0] * 12, [1.0] * 5])
+    doc = evaluation.evaluate_methods(
+        str(data),
+        ConstantPredictor(),
+        tmp_path / "out",
+        max_plots=0,
+        calibration=CalibrationParams(),
+    )
+    raw, calibrated = doc["methods"]["model"], doc["methods"]["model_calibrated"]
+    # A constant line is a constant measurement: the calibrated line is that line.
+    assert calibrated["mse"] == pytest.approx(raw["mse"], rel=1e-6)
+    # The centre line lies above the truth (pitch > 0 puts the horizon below the centre).
+    assert raw["bias_left"] < 0 and raw["bias_left"] == pytest.approx(raw["bias_right"])
+    assert set(doc["calibration"]["settle_frames"].values()) == {None}  # 12 frames: too few
+    table = (tmp_path / "out" / "table.md").read_text()
+    assert "calibration (mount τ=50 frames)" in table and "stays above 0.5°" in table
+    assert "model_calibrated_y_left" in (tmp_path / "out" / "per_frame.csv").read_text()
