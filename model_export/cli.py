@@ -9,6 +9,15 @@ Examples::
 
 Everything measured (parity, int8 comparison and speed) is printed and written to a JSON report
 next to the output (``NAME.export.json``).
+
+``--content-shaped`` writes one graph with a dynamic height and width (multiples of the trunk's
+stride) and records the shape rule (:class:`horizon.imaging.InputShape`) in its metadata::
+
+    horizon export --checkpoint runs/x/best.pt --out runs/x/content.onnx --content-shaped \
+        --shape-target 448 --verify
+
+``--verify`` then checks parity at the reference shape and at every shape of ``--verify-shapes``
+(default: the shapes the rule gives KITTI, 16:9 and 4:3 frames).
 """
 
 from __future__ import annotations
@@ -22,6 +31,7 @@ from typing import Any
 
 import onnx
 
+from horizon.imaging import SHAPE_MODES, InputShape, InputShapeError
 from model_export.frames import FrameSpecError, default_frames, parse_frame_spec
 from model_export.onnx_export import (
     DEFAULT_OPSET,
@@ -30,9 +40,17 @@ from model_export.onnx_export import (
     build_metadata,
     export_step_onnx,
     get_metadata,
+    metadata_json,
     set_metadata,
 )
-from model_export.parity import FP32_TOLERANCE, MIN_STEPS, check_parity
+from model_export.parity import FP32_TOLERANCE, MIN_STEPS, check_parity, check_parity_shapes
+
+# Frame sizes whose chosen shapes --verify checks by default: KITTI, 16:9 dashcams, 4:3 cameras.
+COMMON_FRAME_SIZES: dict[str, tuple[int, int]] = {
+    "kitti 1242x375": (1242, 375),
+    "16:9 1920x1080": (1920, 1080),
+    "4:3 640x480": (640, 480),
+}
 
 DEFAULT_CALIBRATION = "synth:300"
 INT8_MAX_AUC_CHANGE = 0.5  # percentage points, either way
@@ -134,6 +152,34 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--keep-int8", action="store_true", help="keep the int8 file even if it loses AUC"
+    )
+    shape = parser.add_argument_group("content-shaped input")
+    shape.add_argument(
+        "--content-shaped",
+        action="store_true",
+        help="dynamic height and width (stride multiples): each stream runs at its frames' own "
+        "aspect, chosen by the rule below and recorded in the metadata as input_shape",
+    )
+    shape.add_argument(
+        "--shape-mode",
+        choices=SHAPE_MODES,
+        default="width",
+        help="scale frames to a target width or a target area (default width)",
+    )
+    shape.add_argument(
+        "--shape-target",
+        type=int,
+        help="target width in px (mode width) or area in px^2 (mode area); default the model's "
+        "input width, or its width x height",
+    )
+    shape.add_argument("--shape-stride", type=int, default=32, help="the trunk's stride (32)")
+    shape.add_argument("--shape-min", type=int, default=64, help="smallest side (64)")
+    shape.add_argument("--shape-max", type=int, default=896, help="largest side (896)")
+    shape.add_argument(
+        "--verify-shapes",
+        help="WxH,WxH,... shapes to check parity at (default: the rule's shapes for "
+        + ", ".join(COMMON_FRAME_SIZES)
+        + ")",
     )
     parser.add_argument("--triton-repo", type=Path, help="also write a Triton model repository")
     parser.add_argument(
@@ -295,21 +341,111 @@ def _int8(args: argparse.Namespace, model: Any, report: dict[str, Any]) -> bool:
     return False
 
 
+def input_shape_of(args: argparse.Namespace, model: Any) -> InputShape | None:
+    """The shape rule the arguments ask for (``None`` without ``--content-shaped``).
+
+    Raises:
+        ExportError: for an invalid rule.
+    """
+    if not args.content_shaped:
+        return None
+    config = model.config
+    width, height = int(config.input_width), int(config.input_height)
+    target = args.shape_target or (width if args.shape_mode == "width" else width * height)
+    try:
+        return InputShape(
+            args.shape_mode, target, args.shape_stride, args.shape_min, args.shape_max
+        )
+    except InputShapeError as exc:
+        raise ExportError(str(exc)) from exc
+
+
+def parse_shapes(text: str) -> list[tuple[int, int]]:
+    """``"448x128,320x96"`` -> ``[(448, 128), (320, 96)]``.
+
+    Raises:
+        ExportError: for a malformed entry.
+    """
+    shapes = []
+    for part in (p.strip() for p in text.split(",")):
+        width, sep, height = part.partition("x")
+        if not sep or not width.isdigit() or not height.isdigit():
+            raise ExportError(f"--verify-shapes entry {part!r}: expected WxH, e.g. 448x128")
+        shapes.append((int(width), int(height)))
+    return shapes
+
+
+def verify_shapes(args: argparse.Namespace, input_shape: InputShape) -> list[tuple[int, int]]:
+    """The content shapes to check parity at, in order, without repeats.
+
+    Raises:
+        ExportError: when a requested shape is one the rule never accepts.
+    """
+    if args.verify_shapes:
+        shapes = parse_shapes(args.verify_shapes)
+    else:
+        shapes = [input_shape.choose(w, h) for w, h in COMMON_FRAME_SIZES.values()]
+    for width, height in shapes:
+        if not input_shape.accepts(width, height):
+            raise ExportError(
+                f"--verify-shapes {width}x{height}: not a multiple of {input_shape.stride} "
+                f"within {input_shape.min_side}..{input_shape.max_side}"
+            )
+    return list(dict.fromkeys(shapes))
+
+
+def _verify_content(
+    args: argparse.Namespace, model: Any, path: Path, shapes: list[tuple[int, int]]
+) -> tuple[bool, dict[str, Any]]:
+    """Parity of a content-shaped file at each of ``shapes`` (frames stretched to each)."""
+    frames = {}
+    sources: dict[str, list[str]] = {}
+    for width, height in shapes:
+        frame_set = default_frames(args.verify_steps, width, height, "resize")
+        frames[(width, height)] = frame_set.frames[: max(args.verify_steps, 1)]
+        sources[f"{width}x{height}"] = frame_set.sources
+    reports = check_parity_shapes(model, path, frames, threads=args.threads or None)
+    document: dict[str, Any] = {}
+    for (width, height), report in reports.items():
+        print(f"content shape {width}x{height}: {report.format()}")
+        key = f"{width}x{height}"
+        document[key] = {**report.to_dict(), "frames": sources[key]}
+    return all(r.passed for r in reports.values()), document
+
+
 def run(args: argparse.Namespace) -> int:
     """The verb's work; returns the exit status."""
     import torch
 
+    if args.int8 and args.content_shaped:
+        raise ExportError(
+            "--int8 with --content-shaped is not supported yet: calibration and the int8 "
+            "comparison run at one shape; quantise a fixed-shape export"
+        )
     if args.threads:
         torch.set_num_threads(args.threads)
     model, training = _load_model(args)
     training["exporter"] = {"exporter": EXPORTER, "opset": args.opset, "torch": torch.__version__}
     metadata = build_metadata(model, training=training, metrics=metrics_summary(args.metrics_json))
-    path = export_step_onnx(model, args.out, metadata=metadata, opset=args.opset)
-    report: dict[str, Any] = {"onnx": str(path), "metadata": json.loads(metadata.to_json())}
+    input_shape = input_shape_of(args, model)
+    shapes = verify_shapes(args, input_shape) if args.verify and input_shape else []
+    path = export_step_onnx(
+        model, args.out, metadata=metadata, opset=args.opset, input_shape=input_shape
+    )
+    report: dict[str, Any] = {
+        "onnx": str(path),
+        "metadata": json.loads(metadata_json(metadata, input_shape)),
+    }
+    shaped = (
+        f"; content-shaped ({input_shape.mode} {input_shape.target}, stride {input_shape.stride}, "
+        f"sides {input_shape.min_side}..{input_shape.max_side})"
+        if input_shape
+        else ""
+    )
     print(
         f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB): {metadata.preset}, "
         f"{metadata.input_width}x{metadata.input_height} {metadata.fit}, "
-        f"{len(metadata.states)} state tensors, opset {args.opset}"
+        f"{len(metadata.states)} state tensors, opset {args.opset}{shaped}"
     )
     status = 0
     if args.verify:
@@ -331,6 +467,10 @@ def run(args: argparse.Namespace) -> int:
         report["parity"] = {**parity.to_dict(), "frames": frames.sources}
         if not parity.passed:
             status = 1
+        if input_shape is not None:
+            passed, report["parity_shapes"] = _verify_content(args, model, path, shapes)
+            if not passed:
+                status = 1
     if args.int8:
         _int8(args, model, report)
     if args.triton_repo:

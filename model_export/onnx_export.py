@@ -10,6 +10,12 @@ TorchScript one is deprecated) at opset :data:`DEFAULT_OPSET`, weights inside th
 (``external_data=False``), traced from a batch-2 example (a batch-1 example pins the batch). The
 exporter's per-node debugging metadata (stack traces with local paths) is removed so the file
 depends only on the weights and the library versions.
+
+A *content-shaped* export (``input_shape=`` an :class:`horizon.imaging.InputShape`) also leaves the
+image's height and width symbolic, as multiples of the trunk's stride (``stride * hs``), and the
+state's spatial dims follow them (``hs``, ``ws``); the rule for choosing the shape is written into
+the metadata JSON as ``input_shape``. The metadata's ``input_width``/``input_height`` stay the
+reference (training) shape, at which the graph computes exactly what the fixed export computes.
 """
 
 from __future__ import annotations
@@ -17,6 +23,7 @@ from __future__ import annotations
 import contextlib
 import importlib.metadata
 import io
+import json
 import logging
 import os
 import warnings
@@ -29,6 +36,7 @@ import onnx
 import torch
 from torch import nn
 
+from horizon.imaging import INPUT_SHAPE_KEY, InputShape, InputShapeError
 from horizon.model_metadata import (
     IMAGE_INPUT,
     METADATA_KEY,
@@ -131,14 +139,71 @@ def build_metadata(
     )
 
 
-def set_metadata(proto: onnx.ModelProto, metadata: ModelMetadata) -> None:
-    """Write ``metadata`` as the file's ``horizon`` metadata_props entry (replacing an old one)."""
+def metadata_json(metadata: ModelMetadata, input_shape: InputShape | None = None) -> str:
+    """The ``horizon`` metadata JSON: ``metadata``'s, plus ``input_shape`` for a content-shaped
+    model (a fixed-shape model's JSON is exactly ``metadata.to_json()``)."""
+    text = metadata.to_json()
+    if input_shape is None:
+        return text
+    document = json.loads(text)
+    document[INPUT_SHAPE_KEY] = input_shape.to_dict()
+    return json.dumps(document, sort_keys=True)
+
+
+def set_metadata(
+    proto: onnx.ModelProto, metadata: ModelMetadata, input_shape: InputShape | None = None
+) -> None:
+    """Write ``metadata`` as the file's ``horizon`` metadata_props entry (replacing an old one).
+
+    ``input_shape`` records a content-shaped model's shape rule; when omitted, the rule of the
+    entry being replaced (if any) is kept, so rewriting a content-shaped file's metadata (the int8
+    copy, the model card) keeps it content-shaped.
+    """
+    if input_shape is None:
+        input_shape = get_input_shape(proto)
     kept = [p for p in proto.metadata_props if p.key != METADATA_KEY]
     del proto.metadata_props[:]
     proto.metadata_props.extend(kept)
     entry = proto.metadata_props.add()
     entry.key = METADATA_KEY
-    entry.value = metadata.to_json()
+    entry.value = metadata_json(metadata, input_shape)
+
+
+def get_input_shape(proto: onnx.ModelProto) -> InputShape | None:
+    """The shape rule of a content-shaped model, ``None`` for a fixed-shape one.
+
+    Raises:
+        MetadataError: when the ``input_shape`` entry is malformed.
+    """
+    for prop in proto.metadata_props:
+        if prop.key == METADATA_KEY:
+            try:
+                return InputShape.from_metadata_json(prop.value)
+            except InputShapeError as exc:
+                raise MetadataError(str(exc)) from exc
+    return None
+
+
+def read_raw_metadata(path: str | os.PathLike[str]) -> str:
+    """The ``horizon`` metadata JSON text of an ONNX file, as stored (``input_shape`` included).
+
+    Raises:
+        MetadataError: when the entry is missing.
+    """
+    proto = onnx.load(os.fspath(path), load_external_data=False)
+    for prop in proto.metadata_props:
+        if prop.key == METADATA_KEY:
+            return str(prop.value)
+    raise MetadataError(f"{path}: no {METADATA_KEY!r} metadata_props entry")
+
+
+def read_input_shape(path: str | os.PathLike[str]) -> InputShape | None:
+    """The shape rule of an ONNX file (``None``: fixed shape); weights are not loaded."""
+    proto = onnx.load(os.fspath(path), load_external_data=False)
+    try:
+        return get_input_shape(proto)
+    except MetadataError as exc:
+        raise MetadataError(f"{path}: {exc}") from exc
 
 
 def get_metadata(proto: onnx.ModelProto) -> ModelMetadata:
@@ -190,20 +255,28 @@ def _strip_debug_metadata(proto: onnx.ModelProto) -> None:
 def check_contract(proto: onnx.ModelProto, metadata: ModelMetadata) -> None:
     """Check the graph's I/O names, dtypes and shapes against the contract and the metadata.
 
+    A content-shaped graph (its metadata has ``input_shape``) must leave the image's height and
+    width and the state's spatial dims symbolic; every other dim is as for a fixed-shape graph.
+
     Raises:
         ExportError: naming the first tensor that does not match.
     """
     t = onnx.TensorProto
+    content = get_input_shape(proto) is not None
+    image_size: tuple[int | None, int | None] = (
+        (None, None) if content else (metadata.input_height, metadata.input_width)
+    )
     expected_in: list[tuple[str, int, Sequence[int | None]]] = [
-        (IMAGE_INPUT, t.UINT8, (None, metadata.input_height, metadata.input_width, 3))
+        (IMAGE_INPUT, t.UINT8, (None, *image_size, 3))
     ]
     expected_out: list[tuple[str, int, Sequence[int | None]]] = [
         (OFFSET_OUTPUT, t.FLOAT, (None,)),
         (SLOPE_OUTPUT, t.FLOAT, (None,)),
     ]
     for spec in metadata.states:
-        expected_in.append((spec.input, t.FLOAT, (None, *spec.shape)))
-        expected_out.append((spec.output, t.FLOAT, (None, *spec.shape)))
+        state_dims: tuple[int | None, ...] = (spec.shape[0], None, None) if content else spec.shape
+        expected_in.append((spec.input, t.FLOAT, (None, *state_dims)))
+        expected_out.append((spec.output, t.FLOAT, (None, *state_dims)))
     for role, values, expected in (
         ("input", proto.graph.input, expected_in),
         ("output", proto.graph.output, expected_out),
@@ -231,6 +304,7 @@ def export_step_onnx(
     *,
     metadata: ModelMetadata | None = None,
     opset: int = DEFAULT_OPSET,
+    input_shape: InputShape | None = None,
 ) -> Path:
     """Export one step of ``model`` to ``path`` and check the result.
 
@@ -239,6 +313,8 @@ def export_step_onnx(
         path: the ``.onnx`` file to write (its folder is created).
         metadata: the ``horizon`` metadata; :func:`build_metadata` of ``model`` when omitted.
         opset: ONNX opset (>= 18: the exporter's down-conversion to 17 breaks ``Split``).
+        input_shape: export content-shaped with this shape rule (see the module docstring);
+            ``None`` fixes the input at the model's size.
 
     Returns:
         The path written.
@@ -254,6 +330,8 @@ def export_step_onnx(
     meta = metadata or build_metadata(model)
     config = model.config
     height, width = int(config.input_height), int(config.input_width)
+    if input_shape is not None:
+        check_content_shape(meta, input_shape)
     graph = StepGraph(model)  # type: ignore[arg-type]
     # eval() on the wrapper too: the exporter restores the wrapper's mode recursively afterwards.
     model.eval()
@@ -264,6 +342,18 @@ def export_step_onnx(
     )
     state = tuple(torch.zeros(_EXAMPLE_BATCH, *spec.shape) for spec in meta.states)
     batch = torch.export.Dim("batch")
+    image_dims: dict[int, Any] = {0: batch}
+    state_dims: dict[int, Any] = {0: batch}
+    if input_shape is not None:
+        stride = input_shape.stride
+        rows = torch.export.Dim(
+            "hs", min=input_shape.min_side // stride, max=input_shape.max_side // stride
+        )
+        columns = torch.export.Dim(
+            "ws", min=input_shape.min_side // stride, max=input_shape.max_side // stride
+        )
+        image_dims = {0: batch, 1: stride * rows, 2: stride * columns}
+        state_dims = {0: batch, 2: rows, 3: columns}
     input_names = [IMAGE_INPUT] + [s.input for s in meta.states]
     output_names = [OFFSET_OUTPUT, SLOPE_OUTPUT] + [s.output for s in meta.states]
     target = Path(path)
@@ -271,7 +361,7 @@ def export_step_onnx(
     # A memoryless model is traced with the image alone (an empty state tuple has no shapes).
     args: tuple[Any, ...] = (image, state) if state else (image,)
     shapes: tuple[Any, ...] = (
-        ({0: batch}, tuple({0: batch} for _ in state)) if state else ({0: batch},)
+        (image_dims, tuple(dict(state_dims) for _ in state)) if state else (image_dims,)
     )
     try:
         with _quiet(), torch.no_grad():
@@ -293,7 +383,7 @@ def export_step_onnx(
         raise ExportError(f"{config.name}: the exporter returned no program")
     proto = program.model_proto
     _strip_debug_metadata(proto)
-    set_metadata(proto, meta)
+    set_metadata(proto, meta, input_shape)
     check_contract(proto, meta)
     try:
         onnx.checker.check_model(proto, full_check=True)
@@ -301,6 +391,63 @@ def export_step_onnx(
         raise ExportError(f"{config.name}: exported graph fails onnx.checker: {exc}") from exc
     onnx.save_model(proto, os.fspath(target))
     return target
+
+
+def check_content_shape(metadata: ModelMetadata, input_shape: InputShape) -> None:
+    """Whether a model with ``metadata`` can be exported content-shaped under ``input_shape``.
+
+    Its reference input must be a shape the rule accepts, every state must sit at the rule's
+    stride there (``(C, height / stride, width / stride)``), and the smallest side must be at
+    least two strides (the exporter specialises a symbolic size of 1).
+
+    Raises:
+        ExportError: naming what does not fit.
+    """
+    width, height, stride = metadata.input_width, metadata.input_height, input_shape.stride
+    if not input_shape.accepts(width, height):
+        raise ExportError(
+            f"{metadata.preset}: its input {width}x{height} is not a multiple of the stride "
+            f"{stride} within {input_shape.min_side}..{input_shape.max_side}"
+        )
+    if input_shape.min_side < 2 * stride:
+        raise ExportError(
+            f"content-shaped export needs min_side >= 2 strides ({2 * stride}), "
+            f"got {input_shape.min_side}"
+        )
+    for spec in metadata.states:
+        if tuple(spec.shape[1:]) != (height // stride, width // stride):
+            raise ExportError(
+                f"{metadata.preset}: state {spec.input} is {spec.shape} at {width}x{height}, not "
+                f"at stride {stride}; only models whose state sits at the trunk's stride export "
+                "content-shaped"
+            )
+
+
+def state_shapes_at(
+    metadata: ModelMetadata, width: int | None = None, height: int | None = None
+) -> list[tuple[int, ...]]:
+    """The state shapes (without batch) at an input of ``width x height`` (default: the
+    reference size); other sizes scale the spatial dims with the input (content-shaped models).
+
+    Raises:
+        ExportError: when the size does not divide into the state's resolution.
+    """
+    width = metadata.input_width if width is None else int(width)
+    height = metadata.input_height if height is None else int(height)
+    shapes: list[tuple[int, ...]] = []
+    for spec in metadata.states:
+        channels, rows, columns = spec.shape
+        if (width, height) == (metadata.input_width, metadata.input_height):
+            shapes.append(tuple(spec.shape))
+            continue
+        row_stride, column_stride = metadata.input_height // rows, metadata.input_width // columns
+        if height % row_stride or width % column_stride:
+            raise ExportError(
+                f"input {width}x{height} is not a multiple of the state's stride "
+                f"{column_stride}x{row_stride}"
+            )
+        shapes.append((channels, height // row_stride, width // column_stride))
+    return shapes
 
 
 def session_inputs(
@@ -313,6 +460,12 @@ def session_inputs(
     return feed
 
 
-def zero_state(metadata: ModelMetadata, batch: int) -> list[np.ndarray]:
-    """The zero state that starts ``batch`` streams."""
-    return [np.zeros((batch, *spec.shape), dtype=np.float32) for spec in metadata.states]
+def zero_state(
+    metadata: ModelMetadata, batch: int, width: int | None = None, height: int | None = None
+) -> list[np.ndarray]:
+    """The zero state that starts ``batch`` streams (at ``width x height`` for a content-shaped
+    model; the reference size by default)."""
+    return [
+        np.zeros((batch, *shape), dtype=np.float32)
+        for shape in state_shapes_at(metadata, width, height)
+    ]

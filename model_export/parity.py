@@ -145,7 +145,8 @@ def torch_trace(
     model.eval()
     names = _names(metadata)
     collected: dict[str, list[F32]] = {n: [] for n in names}
-    state = tuple(torch.from_numpy(s).to(dtype) for s in zero_state(metadata, batches.shape[1]))
+    start = zero_state(metadata, batches.shape[1], batches.shape[3], batches.shape[2])
+    state = tuple(torch.from_numpy(s).to(dtype) for s in start)
     with torch.no_grad():
         for frame in batches:
             out = graph(torch.from_numpy(np.ascontiguousarray(frame)), state)
@@ -161,7 +162,9 @@ def onnx_trace(
     """Run the ONNX step over ``batches`` (T, N, H, W, 3), feeding its state back."""
     names = _names(metadata)
     collected: dict[str, list[F32]] = {n: [] for n in names}
-    state: Sequence[np.ndarray] = zero_state(metadata, batches.shape[1])
+    state: Sequence[np.ndarray] = zero_state(
+        metadata, batches.shape[1], batches.shape[3], batches.shape[2]
+    )
     for frame in batches:
         out = session.run(names, session_inputs(metadata, frame, state))
         for name, value in zip(names, out, strict=True):
@@ -214,7 +217,8 @@ def check_parity(
     Args:
         model: the torch network that was exported.
         onnx_path: the exported file (its metadata gives the state names and shapes).
-        frames: the sequence, already fitted to the network input.
+        frames: the sequence, already fitted to the network input (for a content-shaped file, at
+            any shape it accepts; the state starts at the matching shape).
         streams: parallel streams (``>= 2`` also exercises the dynamic batch).
         tolerance: max allowed difference, absolute up to |value| 1 and relative beyond.
         threads: onnxruntime intra-op threads (``None``: its default).
@@ -230,3 +234,32 @@ def check_parity(
     reference = torch_trace(model, metadata, batches, torch.float64)
     exported = onnx_trace(session, metadata, batches)
     return compare(reference, exported, tolerance)
+
+
+def check_parity_shapes(
+    model: nn.Module,
+    onnx_path: str | os.PathLike[str],
+    frames: dict[tuple[int, int], npt.NDArray[np.uint8]],
+    *,
+    streams: int = 2,
+    tolerance: float = FP32_TOLERANCE,
+    threads: int | None = None,
+) -> dict[tuple[int, int], ParityReport]:
+    """:func:`check_parity` of a content-shaped file at several shapes, one report per shape.
+
+    Args:
+        frames: per ``(width, height)``, a sequence (T, height, width, 3) at that shape.
+
+    Raises:
+        ValueError: when a sequence's size is not the shape it is filed under.
+    """
+    reports: dict[tuple[int, int], ParityReport] = {}
+    for (width, height), sequence in frames.items():
+        if tuple(sequence.shape[1:3]) != (height, width):
+            raise ValueError(
+                f"frames filed under {width}x{height} are {sequence.shape[2]}x{sequence.shape[1]}"
+            )
+        reports[(width, height)] = check_parity(
+            model, onnx_path, sequence, streams=streams, tolerance=tolerance, threads=threads
+        )
+    return reports

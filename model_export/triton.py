@@ -14,6 +14,12 @@
   ``READY = 0`` passes its state through unchanged. Both use ``Where``, so a ready, non-starting
   slot computes exactly what the plain graph computes.
 
+A *content-shaped* model (its metadata has ``input_shape``) declares the image as ``[-1, -1, 3]``
+and each state as ``[C, -1, -1]``; Triton batches only requests of equal shapes, so one execution
+holds one shape. Its initial state is ``[C, 1, 1]`` zeros, and the repository's graph broadcasts
+the incoming state to the shape the image implies (``Expand`` to ``(N, C, H / stride, W /
+stride)``) before the ``START`` gate, so a stream starts at its own shape.
+
 A memoryless model gets the dynamic batcher instead. The ``horizon`` metadata JSON is also copied into
 the config's ``parameters`` so a Triton client can learn the input size and fit from the server.
 """
@@ -35,7 +41,7 @@ from horizon.model_metadata import (
     SLOPE_OUTPUT,
     ModelMetadata,
 )
-from model_export.onnx_export import get_metadata
+from model_export.onnx_export import get_input_shape, get_metadata
 
 START_INPUT = "START"
 READY_INPUT = "READY"
@@ -81,6 +87,7 @@ class TritonOptions:
 def add_sequence_controls(proto: onnx.ModelProto) -> onnx.ModelProto:
     """A copy of a recurrent step graph with ``START`` and ``READY`` inputs (see module docstring)."""
     metadata = get_metadata(proto)
+    input_shape = get_input_shape(proto)
     model = onnx.ModelProto()
     model.CopyFrom(proto)
     graph = model.graph
@@ -120,9 +127,14 @@ def add_sequence_controls(proto: onnx.ModelProto) -> onnx.ModelProto:
         helper.make_node("Greater", [READY_INPUT, "ctl__half"], ["ctl__ready_flat"]),
         helper.make_node("Reshape", ["ctl__ready_flat", "ctl__shape"], ["ctl__ready"]),
     ]
+    incoming = {s.input: s.input for s in metadata.states}
+    if input_shape is not None:
+        nodes += _expand_state_nodes(metadata, input_shape.stride, incoming)
     for spec in metadata.states:
         nodes.append(
-            helper.make_node("Where", ["ctl__start", "ctl__zero", spec.input], [gated[spec.input]])
+            helper.make_node(
+                "Where", ["ctl__start", "ctl__zero", incoming[spec.input]], [gated[spec.input]]
+            )
         )
     graph_nodes = list(graph.node)
     tail = [
@@ -138,14 +150,63 @@ def add_sequence_controls(proto: onnx.ModelProto) -> onnx.ModelProto:
     return model
 
 
+def _expand_state_nodes(
+    metadata: ModelMetadata, stride: int, incoming: dict[str, str]
+) -> list[onnx.NodeProto]:
+    """Nodes broadcasting each incoming state to ``(N, C, H / stride, W / stride)`` of the image
+    (a ``[C, 1, 1]`` initial state grows to the stream's shape; a full one is unchanged).
+    ``incoming`` maps each state input to the name its gate reads, updated in place."""
+
+    def constant(name: str, values: list[int]) -> onnx.NodeProto:
+        tensor = helper.make_tensor(f"{name}_value", TensorProto.INT64, [len(values)], values)
+        return helper.make_node("Constant", [], [name], value=tensor)
+
+    nodes = [
+        constant("ctl__stride", [1, stride, stride]),
+        constant("ctl__i0", [0]),
+        constant("ctl__i1", [1]),
+        constant("ctl__i3", [3]),
+        helper.make_node("Shape", [IMAGE_INPUT], ["ctl__image_shape"], start=0, end=3),
+        # (N, H, W) / (1, stride, stride) -> (N, h, w) of the state.
+        helper.make_node("Div", ["ctl__image_shape", "ctl__stride"], ["ctl__nhw"]),
+        helper.make_node("Slice", ["ctl__nhw", "ctl__i0", "ctl__i1"], ["ctl__n"]),
+        helper.make_node("Slice", ["ctl__nhw", "ctl__i1", "ctl__i3"], ["ctl__hw"]),
+    ]
+    for spec in metadata.states:
+        channels = f"{spec.input}__channels"
+        shape = f"{spec.input}__shape"
+        nodes.append(constant(channels, [int(spec.shape[0])]))
+        nodes.append(helper.make_node("Concat", ["ctl__n", channels, "ctl__hw"], [shape], axis=0))
+        expanded = f"{spec.input}__expanded"
+        nodes.append(helper.make_node("Expand", [spec.input, shape], [expanded]))
+        incoming[spec.input] = expanded
+    return nodes
+
+
 def _dims(value: onnx.ValueInfoProto) -> list[int]:
-    return [d.dim_value for d in value.type.tensor_type.shape.dim[1:]]
+    """The dims after the batch; a symbolic dim reads -1 (as Triton writes a variable dim)."""
+    return [
+        d.dim_value if d.HasField("dim_value") else -1 for d in value.type.tensor_type.shape.dim[1:]
+    ]
+
+
+def _state_dims(spec_shape: tuple[int, ...], content_shaped: bool) -> list[int]:
+    return [int(spec_shape[0]), -1, -1] if content_shaped else [int(v) for v in spec_shape]
 
 
 def build_config(
-    metadata: ModelMetadata, name: str = DEFAULT_MODEL_NAME, options: TritonOptions | None = None
+    metadata: ModelMetadata,
+    name: str = DEFAULT_MODEL_NAME,
+    options: TritonOptions | None = None,
+    *,
+    content_shaped: bool = False,
+    metadata_text: str | None = None,
 ) -> Any:
     """The ``ModelConfig`` protobuf (tritonclient's schema) for a step with ``metadata``.
+
+    ``content_shaped`` declares a dynamic image height and width (``-1``) and states
+    ``[C, -1, -1]`` started from ``[C, 1, 1]`` zeros; ``metadata_text`` is the JSON to publish in
+    ``parameters`` (default ``metadata.to_json()``; pass the file's own to keep ``input_shape``).
 
     Raises:
         TritonError: when ``tritonclient`` (the ``dev`` extra) is not installed.
@@ -162,7 +223,7 @@ def build_config(
     config.input.add(
         name=IMAGE_INPUT,
         data_type=pb.TYPE_UINT8,
-        dims=[metadata.input_height, metadata.input_width, 3],
+        dims=[-1, -1, 3] if content_shaped else [metadata.input_height, metadata.input_width, 3],
     )
     for output in (OFFSET_OUTPUT, SLOPE_OUTPUT):
         # The graph's (N,) outputs: Triton needs non-empty dims, so [1] reshaped to [].
@@ -185,16 +246,17 @@ def build_config(
                 input_name=spec.input,
                 output_name=spec.output,
                 data_type=pb.TYPE_FP32,
-                dims=list(spec.shape),
+                dims=_state_dims(spec.shape, content_shaped),
             )
+            initial = [int(spec.shape[0]), 1, 1] if content_shaped else list(spec.shape)
             state.initial_state.add(
-                data_type=pb.TYPE_FP32, dims=list(spec.shape), zero_data=True, name="zero"
+                data_type=pb.TYPE_FP32, dims=initial, zero_data=True, name="zero"
             )
     else:
         config.dynamic_batching.preferred_batch_size.extend(opts.preferred_batch_sizes)
         config.dynamic_batching.max_queue_delay_microseconds = opts.max_queue_delay_us
     config.instance_group.add(count=opts.instances, kind=pb.ModelInstanceGroup.KIND_CPU)
-    config.parameters[METADATA_KEY].string_value = metadata.to_json()
+    config.parameters[METADATA_KEY].string_value = metadata_text or metadata.to_json()
     return config
 
 
@@ -217,17 +279,22 @@ def write_triton_repository(
     """
     proto = onnx.load(os.fspath(onnx_path))
     metadata = get_metadata(proto)
+    content_shaped = get_input_shape(proto) is not None
     model = add_sequence_controls(proto)
     inputs = {v.name: v for v in model.graph.input}
     outputs = {v.name: v for v in model.graph.output}
     for spec in metadata.states:
+        expected = _state_dims(spec.shape, content_shaped)
         for role, table, tensor in (
             ("input", inputs, spec.input),
             ("output", outputs, spec.output),
         ):
-            if tensor not in table or _dims(table[tensor]) != list(spec.shape):
-                raise TritonError(f"{onnx_path}: state {role} {tensor} missing or not {spec.shape}")
-    config = build_config(metadata, name, options)
+            if tensor not in table or _dims(table[tensor]) != expected:
+                raise TritonError(f"{onnx_path}: state {role} {tensor} missing or not {expected}")
+    text = next(p.value for p in proto.metadata_props if p.key == METADATA_KEY)
+    config = build_config(
+        metadata, name, options, content_shaped=content_shaped, metadata_text=text
+    )
     folder = Path(repository) / name
     (folder / str(version)).mkdir(parents=True, exist_ok=True)
     onnx.save_model(model, os.fspath(folder / str(version) / "model.onnx"))

@@ -1,12 +1,16 @@
-"""apply_fit moves pixels exactly as ImageFit moves lines."""
+"""apply_fit moves pixels exactly as ImageFit moves lines; InputShape chooses a content-shaped
+model's input."""
 
 from __future__ import annotations
+
+import json
+from typing import Any
 
 import numpy as np
 import pytest
 
 from horizon.geometry import Horizon, ImageFit
-from horizon.imaging import apply_fit
+from horizon.imaging import InputShape, InputShapeError, apply_fit
 
 
 def _half_plane(width: int, height: int, line: Horizon) -> np.ndarray:
@@ -53,3 +57,101 @@ def test_wrong_size_is_refused() -> None:
     fit = ImageFit.letterbox(100, 50, 64, 32)
     with pytest.raises(ValueError, match="100x50"):
         apply_fit(np.zeros((10, 10, 3), np.uint8), fit)
+
+
+# -- InputShape: the content-shaped input rule --------------------------------------------------
+
+WIDTH_448 = InputShape("width", 448)
+
+
+@pytest.mark.parametrize(
+    ("frame", "shape"),
+    [
+        ((1242, 375), (448, 128)),  # KITTI: 135.3 rows -> 128 (no 40 % padding)
+        ((1920, 1080), (448, 256)),  # 16:9: 252 -> 256
+        ((1280, 720), (448, 256)),
+        ((640, 480), (448, 352)),  # 4:3: 336 is a tie between 320 and 352, ties go up
+        ((448, 224), (448, 224)),  # the reference shape is its own choice
+        ((100, 4000), (448, 896)),  # a very tall frame is clamped to max_side
+    ],
+)
+def test_choose_scales_to_the_target_width_and_rounds_to_the_stride(
+    frame: tuple[int, int], shape: tuple[int, int]
+) -> None:
+    assert WIDTH_448.choose(*frame) == shape
+    assert WIDTH_448.accepts(*shape)
+
+
+def test_choose_by_width_and_by_area() -> None:
+    assert InputShape("width", 320).choose(1242, 375) == (320, 96)
+    area = InputShape("area", 448 * 224)
+    assert area.choose(1242, 375) == (576, 160)
+    assert area.choose(1920, 1080) == (416, 224)
+    assert area.choose(448, 224) == (448, 224)
+    assert InputShape("width", 8, stride=8, min_side=16).choose(640, 480) == (16, 16)
+
+
+def test_content_fit_fills_the_input_and_maps_lines_exactly() -> None:
+    fit = WIDTH_448.content_fit(1242, 375)
+    assert (fit.dst_width, fit.dst_height) == (448, 128)
+    assert fit.content_box == pytest.approx((0.0, 0.0, 448.0, 128.0))
+    line = Horizon(1242, 375, 190.0, 160.0)
+    there = fit.forward(line)
+    assert (there.y_left, there.y_right) == pytest.approx((190.0 * 128 / 375, 160.0 * 128 / 375))
+    back = fit.inverse(there)
+    assert (back.y_left, back.y_right) == pytest.approx((190.0, 160.0))
+    image = np.zeros((375, 1242, 3), np.uint8)
+    assert apply_fit(image, fit).shape == (128, 448, 3)
+
+
+def test_fit_for_frame_letterboxes_other_sizes_into_the_streams_shape() -> None:
+    own = WIDTH_448.fit_for_frame(1242, 375, (448, 128))
+    assert own == WIDTH_448.content_fit(1242, 375)
+    other = WIDTH_448.fit_for_frame(1920, 1080, (448, 128))
+    assert other == ImageFit.letterbox(1920, 1080, 448, 128)
+    assert other.pad_left > 0 and other.pad_top == 0
+    with pytest.raises(InputShapeError, match="not a multiple of 32"):
+        WIDTH_448.fit_for_frame(1242, 375, (450, 128))
+
+
+def test_state_shapes_follow_the_input() -> None:
+    reference = [(128, 7, 14)] * 4
+    assert WIDTH_448.state_shapes(reference, 448, 128) == [(128, 4, 14)] * 4
+    assert WIDTH_448.state_shapes(reference, 320, 96) == [(128, 3, 10)] * 4
+    with pytest.raises(InputShapeError):
+        WIDTH_448.state_shapes(reference, 448, 32)  # below min_side
+
+
+def test_metadata_round_trip() -> None:
+    rule = InputShape("area", 50000, stride=16, min_side=32, max_side=640)
+    entry = rule.to_dict()
+    assert entry["fit"] == "resize" and "rounding" in entry
+    assert InputShape.from_dict(entry) == rule
+    text = json.dumps({"preset": "x", "input_shape": entry})
+    assert InputShape.from_metadata_json(text) == rule
+    assert InputShape.from_metadata_json(json.dumps({"preset": "x"})) is None
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"mode": "height", "target": 448}, "mode"),
+        ({"mode": "width", "target": 0}, "positive"),
+        ({"mode": "width", "target": 448, "min_side": 48}, "multiples"),
+        ({"mode": "width", "target": 448, "min_side": 896, "max_side": 64}, "min_side <= max_side"),
+    ],
+)
+def test_invalid_rules_are_rejected(kwargs: dict[str, Any], message: str) -> None:
+    with pytest.raises(InputShapeError, match=message):
+        InputShape(**kwargs)
+
+
+def test_malformed_metadata_entries_are_rejected() -> None:
+    with pytest.raises(InputShapeError, match="malformed"):
+        InputShape.from_dict({"mode": "width"})
+    with pytest.raises(InputShapeError, match="JSON object"):
+        InputShape.from_metadata_json(json.dumps({"input_shape": [448]}))
+    with pytest.raises(InputShapeError, match="not JSON"):
+        InputShape.from_metadata_json("{")
+    with pytest.raises(InputShapeError, match="positive"):
+        WIDTH_448.choose(0, 10)

@@ -52,9 +52,14 @@ class SameConv2d(nn.Conv2d):
         if s == 1:
             # Odd kernel, stride 1: "SAME" is symmetric, so the conv pads without a copy.
             return F.conv2d(x, self.weight, None, 1, k // 2, 1, self.groups)
-        h, w = int(x.shape[-2]), int(x.shape[-1])
-        ph = max((math.ceil(h / s) - 1) * s + k - h, 0)
-        pw = max((math.ceil(w / s) - 1) * s + k - w, 0)
+        height, width = x.shape[-2], x.shape[-1]
+        if isinstance(height, int) and isinstance(width, int):
+            ph = max((math.ceil(height / s) - 1) * s + k - height, 0)
+            pw = max((math.ceil(width / s) - 1) * s + k - width, 0)
+        else:
+            # Traced with a symbolic size (a content-shaped export): the caller guarantees
+            # multiples of the stride, where "SAME" pads a constant k - s in total.
+            ph = pw = max(k - s, 0)
         pads = (pw // 2, pw - pw // 2, ph // 2, ph - ph // 2)
         return F.conv2d(F.pad(x, pads), self.weight, None, self.stride, 0, 1, self.groups)
 

@@ -154,3 +154,45 @@ def test_a_failed_int8_names_the_closest_candidate_not_the_fastest() -> None:
     assert cli.failure_reason({"backbone+minmax": compared(None, 0.001)}) == (
         "no labelled frames to measure AUC on"
     )
+
+
+def test_content_shaped_export_verifies_every_shape(
+    tiny_checkpoint: None, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "content.onnx"
+    status = cli.main(
+        ["--checkpoint", "x.pt", "--out", str(out), "--content-shaped", "--shape-stride", "8",
+         "--shape-min", "16", "--shape-max", "192", "--verify", "--verify-steps", "6",
+         "--triton-repo", str(tmp_path / "triton")]
+    )  # fmt: skip
+    printed = capsys.readouterr().out
+    assert status == 0, printed
+    assert "content-shaped (width 96, stride 8, sides 16..192)" in printed
+    report = json.loads((tmp_path / "content.export.json").read_text())
+    assert report["metadata"]["input_shape"]["target"] == 96
+    # KITTI, 16:9 and 4:3 frames at target width 96, each rounded to the stride.
+    assert list(report["parity_shapes"]) == ["96x32", "96x56", "96x72"]
+    assert all(r["passed"] and r["steps"] == 6 for r in report["parity_shapes"].values())
+    assert report["parity"]["passed"]
+    assert "dims: -1" in (tmp_path / "triton" / "horizon" / "config.pbtxt").read_text()
+
+
+def test_content_shaped_options_are_checked(
+    tiny_checkpoint: None, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = str(tmp_path / "c.onnx")
+    cases = [
+        (["--content-shaped", "--int8"], "--int8 with --content-shaped"),
+        (["--content-shaped", "--shape-min", "48"], "multiples of the stride"),
+        (["--content-shaped", "--shape-stride", "8", "--shape-min", "16", "--verify",
+          "--verify-shapes", "96x30"], "--verify-shapes 96x30"),
+        (["--content-shaped", "--shape-stride", "8", "--shape-min", "16", "--verify",
+          "--verify-shapes", "96-32"], "expected WxH"),
+    ]  # fmt: skip
+    for extra, message in cases:
+        assert cli.main(["--checkpoint", "x.pt", "--out", out, *extra]) == 2, extra
+        assert message in capsys.readouterr().err, extra
+
+
+def test_parse_shapes() -> None:
+    assert cli.parse_shapes("448x128, 320x96") == [(448, 128), (320, 96)]

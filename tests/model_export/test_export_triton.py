@@ -1,5 +1,5 @@
 """The Triton repository: config.pbtxt parsed with Triton's own schema, checked against the graph;
-the repository's graph honours START and READY exactly."""
+the repository's graph honours START and READY exactly; a content-shaped model's dims are -1."""
 
 from __future__ import annotations
 
@@ -12,6 +12,8 @@ import pytest
 from google.protobuf import text_format
 from tritonclient.grpc import model_config_pb2 as pb
 
+from horizon.imaging import InputShape
+from model_export.golden import CONTENT_INPUT_SHAPE, content_frames, golden_frames
 from model_export.onnx_export import read_metadata, session_inputs, zero_state
 from model_export.triton import TritonError, TritonOptions, write_triton_repository
 
@@ -139,3 +141,46 @@ def test_config_text_is_readable(repository: Path) -> None:
     assert text.startswith("# Triton Inference Server model configuration")
     assert "kind: CONTROL_SEQUENCE_START" in text and "kind: CONTROL_SEQUENCE_READY" in text
     assert 'backend: "onnxruntime"' in text
+
+
+# -- a content-shaped model --------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def content_repository(
+    content_golden: tuple[Path, Path], tmp_path_factory: pytest.TempPathFactory
+) -> Path:
+    return write_triton_repository(content_golden[0], tmp_path_factory.mktemp("triton_content"))
+
+
+def test_content_shaped_config_has_dynamic_height_and_width(content_repository: Path) -> None:
+    config = _config(content_repository)
+    (image,) = config.input
+    assert list(image.dims) == [-1, -1, 3]
+    io = _graph_io(content_repository / "1" / "model.onnx")
+    assert all(isinstance(d, str) for d in io["image"][1][:3])
+    for state in config.sequence_batching.state:
+        assert list(state.dims) == [4, -1, -1]
+        (initial,) = state.initial_state
+        assert initial.zero_data and list(initial.dims) == [4, 1, 1]
+        for name in (state.input_name, state.output_name):
+            assert io[name][1][1] == 4 and all(isinstance(d, str) for d in io[name][1][2:])
+    published = config.parameters["horizon"].string_value
+    assert InputShape.from_metadata_json(published) == CONTENT_INPUT_SHAPE
+
+
+def test_content_shaped_stream_starts_from_the_initial_state_at_its_shape(
+    content_repository: Path, content_golden: tuple[Path, Path]
+) -> None:
+    """Triton's [C, 1, 1] initial state grows to the stream's shape; then the state runs on."""
+    onnx_path, npz_path = content_golden
+    golden = np.load(npz_path)
+    frames = content_frames(golden_frames(), (96, 32))
+    meta = read_metadata(onnx_path)
+    state = [np.zeros((2, 4, 1, 1), np.float32) for _ in meta.states]
+    ready = np.ones((2, 1), np.float32)
+    for step in range(3):
+        start = np.full((2, 1), 1.0 if step == 0 else 0.0, np.float32)
+        feed = {**session_inputs(meta, frames[step], state), "START": start, "READY": ready}
+        out = _run(content_repository / "1" / "model.onnx", feed)
+        np.testing.assert_allclose(out[0], golden["omega@96x32"][step], atol=1e-5)
+        np.testing.assert_allclose(out[3], golden["c_out_0@96x32"][step], atol=1e-5)
+        state = out[2:]
