@@ -282,12 +282,14 @@ def print_part(title: str, entry: dict[str, Any]) -> None:
     if metrics:
         print(_row("model (raw)", metrics["raw"]))
         print(_row("model (smoothed)", metrics["smoothed"]))
+        if "calibrated" in metrics:
+            print(_row("model (calibrated)", metrics["calibrated"]))
     for name, scores in entry.get("baselines", {}).items():
         print(_row(name.replace("_", " "), scores))
     steady = entry.get("steadiness", {})
     values = [
         f"{name} {_number(steady[name].get('a_tv'))}"
-        for name in ("raw", "smoothed", "truth")
+        for name in ("raw", "smoothed", "calibrated", "truth")
         if name in steady
     ]
     if values:

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from clients.results import FrameResult
+from clients.results import FrameResult, horizon_from_message
 from horizon.data.labels import DatasetError, FrameLabel, read_labels, read_labels_file
 from horizon.geometry import GeometryError, Horizon, angle_between_deg, max_horizon_error
 from horizon.metrics import average_total_variation, horizon_auc, mse, pose_auc
@@ -40,13 +40,33 @@ def _in_label_image(horizon: Horizon, label: FrameLabel) -> Horizon:
     return horizon.resize(label.width, label.height)
 
 
-def _scores(errors: Sequence[float]) -> dict[str, float]:
-    return {
+def _scores(
+    errors: Sequence[float], bias: Sequence[tuple[float, float]] | None = None
+) -> dict[str, float]:
+    out = {
         "auc": horizon_auc(errors),
         "mse": mse(errors),
         "a_tv": average_total_variation([errors]),
         "mean_error": float(np.mean(errors)),
     }
+    if bias:
+        left, right = np.mean(np.asarray(bias), axis=0)
+        out["bias_left"], out["bias_right"] = float(left), float(right)
+    return out
+
+
+def calibrated(result: FrameResult) -> Horizon | None:
+    """The frame's calibrated line (None when the stream had calibration off)."""
+    line = result.message.get("calibrated")
+    return None if line is None else horizon_from_message(line, result.image_size)
+
+
+def _bias(estimate: Horizon, truth: Horizon) -> tuple[float, float]:
+    """Signed border offsets (estimate minus truth, over the height; positive below)."""
+    return (
+        (estimate.y_left - truth.y_left) / truth.height,
+        (estimate.y_right - truth.y_right) / truth.height,
+    )
 
 
 def pair_with_labels(
@@ -61,10 +81,12 @@ def pair_with_labels(
 
 
 def evaluate(results: Sequence[FrameResult], labels: Sequence[FrameLabel]) -> dict[str, Any]:
-    """AUC, MSE, A_TV and mean ``L_e`` of the raw and smoothed estimates, and pose AUC.
+    """AUC, MSE, A_TV, mean ``L_e`` and border bias of the raw, smoothed and (when the stream
+    had calibration on) calibrated estimates, and pose AUC.
 
     Returns:
-        ``{"frames", "missing", "raw": {...}, "smoothed": {...}, "pose_auc_smoothed"?}``:
+        ``{"frames", "missing", "raw": {...}, "smoothed": {...}, "calibrated"?: {...},
+        "pose_auc_smoothed"?}``:
         ``missing`` counts the labelled frames that were sent but got no horizon (dropped or
         refused); the pose AUC (5 degree cut-off, up-vector angle error) is there when the
         results carry ``pose.up``.
@@ -77,20 +99,28 @@ def evaluate(results: Sequence[FrameResult], labels: Sequence[FrameLabel]) -> di
         raise DatasetError(
             f"no answered frame pairs with the {len(labels)} labels ({len(results)} results)"
         )
-    raw, smoothed, pose_errors = [], [], []
+    errors: dict[str, list[float]] = {"raw": [], "smoothed": [], "calibrated": []}
+    bias: dict[str, list[tuple[float, float]]] = {name: [] for name in errors}
+    pose_errors = []
     for result, label in pairs:
         truth = label.horizon
-        raw.append(max_horizon_error(_in_label_image(result.raw, label), truth))
-        smoothed.append(max_horizon_error(_in_label_image(result.smoothed, label), truth))
+        lines = {"raw": result.raw, "smoothed": result.smoothed, "calibrated": calibrated(result)}
+        for name, line in lines.items():
+            if line is not None:
+                in_label = _in_label_image(line, label)
+                errors[name].append(max_horizon_error(in_label, truth))
+                bias[name].append(_bias(in_label, truth))
         up = result.message.get("pose", {}).get("up")
         if up is not None:
             pose_errors.append(angle_between_deg(up, -np.asarray(label.gravity)))
     out: dict[str, Any] = {
         "frames": len(pairs),
         "missing": sum(1 for r in results if not r.ok and 0 <= r.source_frame < len(labels)),
-        "raw": _scores(raw),
-        "smoothed": _scores(smoothed),
+        "raw": _scores(errors["raw"], bias["raw"]),
+        "smoothed": _scores(errors["smoothed"], bias["smoothed"]),
     }
+    if len(errors["calibrated"]) == len(pairs):
+        out["calibrated"] = _scores(errors["calibrated"], bias["calibrated"])
     if pose_errors:
         out["pose_auc_smoothed"] = pose_auc(pose_errors)
     return out
@@ -136,8 +166,11 @@ def estimate_a_tv(results: Sequence[FrameResult], name: str = "smoothed") -> flo
 
     Args:
         results: the stream's results in order; frames without a horizon are skipped.
-        name: ``"raw"`` or ``"smoothed"``.
+        name: ``"raw"``, ``"smoothed"`` or ``"calibrated"`` (frames without one are skipped).
     """
+    if name == "calibrated":
+        lines = [calibrated(r) for r in results if r.ok]
+        return _label_free_a_tv([line for line in lines if line is not None])
     return _label_free_a_tv([getattr(r, name) for r in results if r.ok])
 
 
@@ -150,7 +183,7 @@ def steadiness(results: Sequence[FrameResult]) -> dict[str, Any]:
     """How much the estimates move between consecutive answered frames (no labels needed).
 
     Returns:
-        For ``raw`` and ``smoothed``: ``a_tv`` (:func:`estimate_a_tv`), mean absolute frame-to-frame
+        For ``raw``, ``smoothed`` (and ``calibrated`` when every frame has one): ``a_tv`` (:func:`estimate_a_tv`), mean absolute frame-to-frame
         change of the line's centre height (fraction of the image height) and slope (degrees), and
         the standard deviation of each over the clip; plus the smoothed roll and pitch statistics.
     """
@@ -158,8 +191,15 @@ def steadiness(results: Sequence[FrameResult]) -> dict[str, Any]:
     out: dict[str, Any] = {"frames": len(answered)}
     if len(answered) < 2:
         return out
-    for name in ("raw", "smoothed"):
-        lines = [getattr(r, name) for r in answered]
+    with_calibrated = all(calibrated(r) is not None for r in answered)
+    for name in ("raw", "smoothed", "calibrated") if with_calibrated else ("raw", "smoothed"):
+        lines = [
+            line
+            for line in (
+                calibrated(r) if name == "calibrated" else getattr(r, name) for r in answered
+            )
+            if line is not None
+        ]
         offsets = np.array([h.offset for h in lines])
         slopes = np.degrees(np.array([h.slope for h in lines]))
         out[name] = {
@@ -179,11 +219,16 @@ def steadiness(results: Sequence[FrameResult]) -> dict[str, Any]:
 def format_scores(scores: dict[str, Any]) -> str:
     """Human-readable lines of :func:`evaluate`'s output."""
     lines = [f"{scores['frames']} frames with labels ({scores['missing']} sent without a result)"]
-    for name in ("raw", "smoothed"):
+    for name in ("raw", "smoothed", "calibrated"):
+        if name not in scores:
+            continue
         s = scores[name]
+        bias = ""
+        if "bias_left" in s:
+            bias = f"  bias L/R {s['bias_left']:+.4f}/{s['bias_right']:+.4f}"
         lines.append(
-            f"  {name:8s} AUC {100 * s['auc']:.2f}%  MSE {s['mse']:.6f}  A_TV {s['a_tv']:.5f}  "
-            f"mean L_e {s['mean_error']:.4f}"
+            f"  {name:10s} AUC {100 * s['auc']:.2f}%  MSE {s['mse']:.6f}  A_TV {s['a_tv']:.5f}  "
+            f"mean L_e {s['mean_error']:.4f}{bias}"
         )
     if not math.isnan(scores.get("pose_auc_smoothed", math.nan)):
         lines.append(f"  pose AUC (smoothed, 5 deg): {100 * scores['pose_auc_smoothed']:.2f}%")

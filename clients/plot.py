@@ -1,4 +1,5 @@
-"""The trajectory of a stream: offset and slope over time, raw and smoothed, with the truth if known.
+"""The trajectory of a stream: offset and slope over time, raw, smoothed and calibrated (dashed,
+when the stream had calibration on), with the truth if known.
 
 Offset and slope are the normalised form of :mod:`horizon.geometry` (offset: the line's height at the
 centre column minus half the image height, over the height, positive below the centre; slope in
@@ -22,13 +23,29 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.axes import Axes
 
-from clients.evaluation import estimate_a_tv
+from clients.evaluation import calibrated, estimate_a_tv
 from clients.lanes import LanePoint
 from clients.results import FrameResult
 from horizon.data.labels import FrameLabel
-from horizon.geometry import max_horizon_error
+from horizon.geometry import Horizon, max_horizon_error
 
 DPI = 100
+#: How each estimate is drawn: colour, line width, line style.
+STYLES = {
+    "raw": ("tab:orange", 0.8, "-"),
+    "smoothed": ("tab:green", 2.0, "-"),
+    "calibrated": ("tab:purple", 1.6, "--"),
+}
+
+
+def estimates(answered: Sequence[FrameResult]) -> dict[str, list[Horizon]]:
+    """The lines of each estimate the results carry: raw, smoothed, and calibrated when every
+    answered frame has one."""
+    out = {"raw": [r.raw for r in answered], "smoothed": [r.smoothed for r in answered]}
+    lines = [calibrated(r) for r in answered]
+    if answered and all(line is not None for line in lines):
+        out["calibrated"] = [line for line in lines if line is not None]
+    return out
 
 
 def plot_trajectory(
@@ -52,15 +69,18 @@ def plot_trajectory(
     answered = [r for r in results if r.ok]
     scale = 1.0 / fps if fps else 1.0
     t = np.array([r.source_frame for r in answered], dtype=np.float64) * scale
-    raw = [r.raw for r in answered]
-    smoothed = [r.smoothed for r in answered]
+    lines = estimates(answered)
     with_truth = bool(labels)
     panels = 2 + int(with_truth) + int(lane_points is not None)
     fig, axes = plt.subplots(panels, 1, figsize=(6.4, 1.4 + 1.3 * panels), sharex=True)
-    axes[0].plot(t, [h.offset for h in raw], color="tab:orange", linewidth=0.8, label="raw")
-    axes[0].plot(t, [h.offset for h in smoothed], color="tab:green", linewidth=2, label="smoothed")
-    axes[1].plot(t, np.degrees([h.slope for h in raw]), color="tab:orange", linewidth=0.8)
-    axes[1].plot(t, np.degrees([h.slope for h in smoothed]), color="tab:green", linewidth=2)
+    for name, hs in lines.items():
+        colour, width, style = STYLES[name]
+        axes[0].plot(
+            t, [h.offset for h in hs], color=colour, linewidth=width, linestyle=style, label=name
+        )
+        axes[1].plot(
+            t, np.degrees([h.slope for h in hs]), color=colour, linewidth=width, linestyle=style
+        )
     if labels:
         # The truth of the frames that were streamed (a run may stop early: --max-frames).
         shown = labels[: max((r.source_frame for r in results), default=-1) + 1]
@@ -70,28 +90,30 @@ def plot_trajectory(
         axes[1].plot(tt, np.degrees([h.slope for h in truth]), "k--", linewidth=1.2)
         paired = [(r, labels[r.source_frame]) for r in answered if r.source_frame < len(labels)]
         tp = np.array([r.source_frame for r, _ in paired], dtype=np.float64) * scale
-        for name, colour, width in (("raw", "tab:orange", 0.8), ("smoothed", "tab:green", 2)):
+        index = {id(r): i for i, r in enumerate(answered)}
+        for name, hs in lines.items():
+            colour, width, style = STYLES[name]
             errors = [
-                max_horizon_error(getattr(r, name).resize(lab.width, lab.height), lab.horizon)
+                max_horizon_error(hs[index[id(r)]].resize(lab.width, lab.height), lab.horizon)
                 for r, lab in paired
             ]
-            axes[2].plot(tp, errors, color=colour, linewidth=width)
+            axes[2].plot(tp, errors, color=colour, linewidth=width, linestyle=style)
         axes[2].set_ylabel("$L_e$")
         axes[2].set_ylim(bottom=0)
     if lane_points is not None:
         _plot_lane_points(axes[-1], answered, lane_points, labels, scale)
     if len(answered) >= 2:
-        a_tv = f"A_TV of the estimate: raw {estimate_a_tv(answered, 'raw'):.4f}, smoothed "
-        title = (
-            (title + "\n" if title else "") + a_tv + f"{estimate_a_tv(answered, 'smoothed'):.4f}"
+        a_tv = "A_TV of the estimate: " + ", ".join(
+            f"{name} {estimate_a_tv(answered, name):.4f}" for name in lines
         )
+        title = (title + "\n" if title else "") + a_tv
     axes[0].set_ylabel("offset (of height)")
     axes[0].invert_yaxis()  # lower on screen is lower on the plot
     axes[1].set_ylabel("slope (deg)")
     axes[-1].set_xlabel("time (s)" if fps else "frame")
     for ax in axes:
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=7, ncol=3, loc="upper right")
+    axes[0].legend(fontsize=7, ncol=4, loc="upper right")
     if title:
         axes[0].set_title(title, fontsize=9)
     out = Path(path)

@@ -58,6 +58,10 @@ class SessionOptions:
         intrinsics: the camera's intrinsics in the sent images' pixels (the service's default
             otherwise).
         smoothing: the service's exponential smoothing alpha for this stream (its default if None).
+        calibration: the ``start`` message's ``calibration`` option, e.g. ``{"enabled": False}``
+            or ``{"time_constant_frames": 100, "mount": {"roll_deg": 1, "pitch_deg": -2,
+            "sd_deg": 0.5}}`` (None: the service's default). Sent when a stream starts, never
+            when it resumes (a resumed stream keeps its mount estimate).
         drop_policy: ``"none"`` (every frame answered; the socket slows the client) or ``"latest"``
             (the service drops the oldest waiting frame when behind); None: the service's default.
         window: most frames sent but unanswered.
@@ -72,6 +76,7 @@ class SessionOptions:
     api_key: str | None = None
     intrinsics: Intrinsics | None = None
     smoothing: float | None = None
+    calibration: dict[str, Any] | None = None
     drop_policy: str | None = None
     window: int = 2
     jpeg_quality: int = 90
@@ -205,6 +210,8 @@ class StreamSession:
         if self.stream_id is not None and self.resume_token is not None:
             message["stream_id"] = self.stream_id
             message["resume_token"] = self.resume_token
+        elif self.options.calibration is not None:
+            message["calibration"] = self.options.calibration
         k = self.options.intrinsics
         if k is not None:
             message["intrinsics"] = {"fx": k.fx, "fy": k.fy, "cx": k.cx, "cy": k.cy}

@@ -5,7 +5,10 @@ connection is resumed when it drops. Outputs: an annotated H.264 video (``--out`
 answers one JSON object per line (``--jsonl``), a plot of offset and slope over time (``--plot``),
 and with ``--labels`` the metrics against the ground truth; with ``--lanes`` the lane lines'
 vanishing point of every frame (:mod:`clients.lanes`), drawn, plotted and compared with the
-estimates. A summary (frames sent, answered, dropped, latency percentiles) ends every run.
+estimates. The service learns the camera's mount as the stream runs (``--no-calibration``: off;
+``--mount``: start from a known one): the progress bar and the summary show its state
+(``calibrating`` / ``calibrated``, the mount and its spread), the plot the calibrated line. A summary
+(frames sent, answered, dropped, latency percentiles) ends every run.
 """
 
 from __future__ import annotations
@@ -39,6 +42,46 @@ def parse_intrinsics(text: str) -> Intrinsics:
         raise argparse.ArgumentTypeError(
             f"--intrinsics wants four numbers fx,fy,cx,cy (pixels), got {text!r}: {exc}"
         ) from exc
+
+
+def parse_mount(text: str) -> dict[str, float]:
+    """``"roll,pitch[,sd]"`` in degrees: a known mount for the service's estimate to start from."""
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) not in (2, 3):
+        raise argparse.ArgumentTypeError(
+            f"--mount wants roll,pitch or roll,pitch,sd in degrees, got {text!r}"
+        )
+    mount = {"roll_deg": values[0], "pitch_deg": values[1]}
+    if len(values) == 3:
+        mount["sd_deg"] = values[2]
+    return mount
+
+
+def calibration_option(args: argparse.Namespace) -> dict[str, Any] | None:
+    """The ``start`` message's ``calibration`` from the command line (None: the service's)."""
+    if args.no_calibration:
+        return {"enabled": False}
+    option: dict[str, Any] = {}
+    if args.calibration_time_constant is not None:
+        option["time_constant_frames"] = args.calibration_time_constant
+    if args.mount is not None:
+        option["mount"] = args.mount
+    return option or None
+
+
+def format_mount(message: dict[str, Any]) -> str | None:
+    """One line of a ``horizon`` answer's ``mount``: status, roll and pitch with their sds."""
+    mount = message.get("mount")
+    if not mount:
+        return None
+    return (
+        f"{mount['status']} roll {mount['roll_deg']:+.2f}±{mount['roll_sd_deg']:.2f}° "
+        f"pitch {mount['pitch_deg']:+.2f}±{mount['pitch_sd_deg']:.2f}° "
+        f"({mount['frames']} frames)"
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -102,6 +145,23 @@ def build_parser() -> argparse.ArgumentParser:
         help="alpha (0, 1] of the warm-started exponential smoothing (default: the service's; "
         "1 = off)",
     )
+    parser.add_argument(
+        "--no-calibration",
+        action="store_true",
+        help="the service does not learn the camera's mount (no calibrated line)",
+    )
+    parser.add_argument(
+        "--calibration-time-constant",
+        type=float,
+        metavar="FRAMES",
+        help="the mount estimate's memory in frames (default: the service's)",
+    )
+    parser.add_argument(
+        "--mount",
+        type=parse_mount,
+        metavar="ROLL,PITCH[,SD]",
+        help="a known camera mount in degrees to start the service's estimate from",
+    )
     parser.add_argument("--jpeg-quality", type=int, default=90, help="JPEG quality 1-100")
     parser.add_argument("--max-frames", type=int, help="stop after this many frames")
     parser.add_argument("--max-reconnects", type=int, default=5, help="attempts before giving up")
@@ -135,6 +195,7 @@ class _Outputs:
 
             self.writer = VideoWriter(args.out, fps)
         self.recent_rtt: deque[float] = deque(maxlen=30)
+        self.last_mount: dict[str, Any] | None = None
         self.bar = tqdm(
             total=total, unit="frame", disable=args.quiet, dynamic_ncols=True, file=sys.stderr
         )
@@ -157,10 +218,14 @@ class _Outputs:
             self.writer.write(annotate(frame.image, result, truth, marker))
         if result.rtt_ms is not None and result.ok:
             self.recent_rtt.append(result.rtt_ms)
+        if result.ok and "mount" in result.message:
+            self.last_mount = result.message
         self.bar.update(1)
         if self.recent_rtt and self.bar.n % 5 == 0:
             ordered = sorted(self.recent_rtt)
-            self.bar.set_postfix_str(f"latency {ordered[len(ordered) // 2]:.0f} ms", refresh=False)
+            text = f"latency {ordered[len(ordered) // 2]:.0f} ms"
+            mount = format_mount(self.last_mount) if self.last_mount else None
+            self.bar.set_postfix_str(text + (f", {mount}" if mount else ""), refresh=False)
 
     def close(self) -> None:
         self.bar.close()
@@ -180,6 +245,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         api_key=args.api_key,
         intrinsics=intrinsics,
         smoothing=args.smoothing,
+        calibration=calibration_option(args),
         drop_policy=args.drop_policy or ("latest" if source.live else "none"),
         window=args.window,
         jpeg_quality=args.jpeg_quality,
@@ -201,6 +267,9 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         source.close()
     report: dict[str, Any] = {"summary": summary.to_json()}
     print(summary.format())
+    if outputs.last_mount is not None:
+        report["mount"] = outputs.last_mount["mount"]
+        print(f"mount: {format_mount(outputs.last_mount)}")
     if args.jsonl is not None:
         write_results(args.jsonl, outputs.results)
     if args.plot is not None:
