@@ -22,6 +22,11 @@ figures: *best* (batch / the fastest call: the engine's burst rate, the issue's 
 *sustained* (frames / wall time over all the back-to-back calls of the window: the rate the engine
 alone keeps up). The best can exceed what the cores sustain: its CPU per frame (a mean) times its
 frames/s can be more than the cores.
+
+For a content-shaped model (``horizon export --content-shaped``) the engine is timed at the shape
+the model serves the benchmark's frames at (its ``input_shape`` rule applied to the frame size,
+e.g. 448x128 for KITTI's 1242x375), with the state at that shape, not at the 448x224 reference;
+``served_shape`` in the JSON says which.
 """
 
 from __future__ import annotations
@@ -49,6 +54,8 @@ if str(REPO) not in sys.path:
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
+from horizon.imaging import InputShape  # noqa: E402
+from horizon.model_metadata import METADATA_KEY  # noqa: E402
 from service.engine import Engine  # noqa: E402
 from service.process import ServiceProcess  # noqa: E402
 
@@ -78,8 +85,13 @@ def synthetic_frames(count: int, width: int = 1242, height: int = 375) -> list[n
 def load_frames(count: int, quality: int) -> tuple[list[bytes], str]:
     """JPEG-encoded frames and where they came from."""
     paths = sorted(KITTI_FRAMES.glob("*.png"))[:count] if KITTI_FRAMES.is_dir() else []
+    images: list[np.ndarray] = []
     if paths:
-        images = [cv2.imread(str(p), cv2.IMREAD_COLOR) for p in paths]
+        for path in paths:
+            image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+            if image is None:
+                raise RuntimeError(f"{path}: cannot read the frame")
+            images.append(np.asarray(image))
         source = f"KITTI raw 2011_09_26 drive 0005 image_02, {len(images)} frames"
     else:
         images = synthetic_frames(count)
@@ -95,7 +107,36 @@ def load_frames(count: int, quality: int) -> tuple[list[bytes], str]:
     return encoded, f"{source}, {width}x{height} JPEG q{quality}, mean {mean_kib:.0f} KiB"
 
 
+def frame_size(encoded: bytes) -> tuple[int, int]:
+    """``(width, height)`` of an encoded frame."""
+    image = cv2.imdecode(np.frombuffer(encoded, np.uint8), cv2.IMREAD_COLOR)
+    if image is None:
+        raise RuntimeError("a benchmark frame does not decode")
+    return int(image.shape[1]), int(image.shape[0])
+
+
 # -- the engine alone --------------------------------------------------------------------------------
+def served_shape(engine: Engine, frame: tuple[int, int]) -> tuple[int, int]:
+    """The input ``(width, height)`` the model runs frames of size ``frame`` at: its content-shape
+    rule's choice for a content-shaped model, else the metadata's fixed input."""
+    text = engine.session.get_modelmeta().custom_metadata_map.get(METADATA_KEY, "{}")
+    rule = InputShape.from_metadata_json(text)
+    meta = engine.metadata
+    return rule.choose(*frame) if rule else (meta.input_width, meta.input_height)
+
+
+def _zero_state(engine: Engine, shape: tuple[int, int]) -> tuple[np.ndarray, ...]:
+    """A stream's zero state at input ``shape`` (the state's spatial dims follow the input)."""
+    meta = engine.metadata
+    if shape == (meta.input_width, meta.input_height):
+        return engine.zero_state()
+    text = engine.session.get_modelmeta().custom_metadata_map[METADATA_KEY]
+    rule = InputShape.from_metadata_json(text)
+    assert rule is not None, "only a content-shaped model runs at another shape"
+    shapes = rule.state_shapes([s.shape for s in meta.states], *shape)
+    return tuple(np.zeros((1, *s), dtype=np.float32) for s in shapes)
+
+
 def engine_best(
     model: Path,
     threads: int,
@@ -103,20 +144,24 @@ def engine_best(
     seconds: float = 1.5,
     engine: Engine | None = None,
     paced_calls: int = 0,
+    frame: tuple[int, int] | None = None,
 ) -> dict[str, Any]:
     """Frames/s of :class:`Engine` alone at each batch size (best call of each; best batch wins).
 
     Also the CPU milliseconds this process spent per frame (all onnxruntime threads), the figure
     to hold the server's CPU per answered frame against, and, with ``paced_calls``, batch-1 calls
     100 ms apart as a 10 Hz stream makes them (threads asleep and caches cold in between).
+    ``frame`` is the benchmark frames' ``(width, height)``: a content-shaped model is timed at the
+    shape it serves them at (:func:`served_shape`).
     """
     engine = engine or Engine(model, intra_op_threads=threads)
     meta = engine.metadata
+    shape = served_shape(engine, frame) if frame else (meta.input_width, meta.input_height)
     rng = np.random.default_rng(1)
-    image = rng.integers(0, 256, (meta.input_height, meta.input_width, 3), dtype=np.uint8)
+    image = rng.integers(0, 256, (shape[1], shape[0], 3), dtype=np.uint8)
     per_batch: dict[str, dict[str, float]] = {}
     for batch in batches:
-        states = [engine.zero_state() for _ in range(batch)]
+        states = [_zero_state(engine, shape) for _ in range(batch)]
         images = [image] * batch
         engine.run(images, states)  # warm up
         times: list[float] = []
@@ -139,7 +184,7 @@ def engine_best(
             "cpu_ms_per_frame": cpu * 1e3 / (batch * len(times)),
         }
     # A stream at 10 Hz calls the model every 100 ms, not back to back: time that too.
-    states = [engine.zero_state()]
+    states = [_zero_state(engine, shape)]
     paced: list[float] = []
     for _ in range(paced_calls):
         time.sleep(0.1)
@@ -150,6 +195,7 @@ def engine_best(
     best_batch = max(per_batch, key=lambda b: per_batch[b]["fps_best"])
     sustained_batch = max(per_batch, key=lambda b: per_batch[b]["fps_sustained"])
     return {
+        "served_shape": list(shape),
         "paced_batch1_ms_median": statistics.median(paced) * 1e3 if paced else None,
         "paced_batch1_ms_best": min(paced) * 1e3 if paced else None,
         "per_batch": per_batch,
@@ -476,6 +522,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     args = parser.parse_args(argv)
 
     frames, source = load_frames(args.frames, args.quality)
+    size = frame_size(frames[0])
     env = dict(item.split("=", 1) for item in args.env)
     results: dict[str, Any] = {
         "when": time.strftime("%Y-%m-%d %H:%M"),
@@ -488,7 +535,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     }
     engines: list[dict[str, Any]] = []
     if not args.no_engine:
-        engines.append(engine_best(args.model, args.threads))
+        engines.append(engine_best(args.model, args.threads, frame=size))
     print(f"frames: {source}", flush=True)
 
     variants: dict[str, dict[str, str]] = {}
@@ -510,7 +557,10 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     def engine_beside() -> dict[str, Any] | None:
         if not bench_engines:
             return None
-        runs = [engine_best(args.model, args.threads, (1, 8), 0.6, e, 8) for e in bench_engines]
+        runs = [
+            engine_best(args.model, args.threads, (1, 8), 0.6, e, 8, frame=size)
+            for e in bench_engines
+        ]
         best = max(runs, key=lambda r: r["best_fps"])
         return {
             **best,
@@ -586,7 +636,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                 }
             asyncio.run(all_cases(servers))
     if not args.no_engine:
-        engines.append(engine_best(args.model, args.threads))
+        engines.append(engine_best(args.model, args.threads, frame=size))
         best = max(engines, key=lambda e: e["best_fps"])
         results["engine"] = {
             **best,
@@ -597,7 +647,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         results["engine"] = {"best_fps": float("nan"), "batch1_ms": float("nan")}
     results["title"] = (
         f"{args.model.name}, {args.rate:g} Hz per stream, {args.drop_policy}; engine best "
-        f"{results['engine']['best_fps']:.0f} frames/s (batch {results['engine'].get('best_batch')})"
+        f"{results['engine']['best_fps']:.0f} frames/s (batch {results['engine'].get('best_batch')}"
+        f" at {'x'.join(str(v) for v in results['engine'].get('served_shape', []))})"
         f", batch-1 {results['engine']['batch1_ms']:.1f} ms; {results['when']}"
     )
     print(results["title"])
