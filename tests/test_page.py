@@ -25,6 +25,7 @@ CHROMIUM_ARGS = [
     "--autoplay-policy=no-user-gesture-required",
 ]
 SMOOTHED_RGB = (0x33, 0xFF, 0x66)  # app.js SMOOTHED_COLOUR
+CALIBRATED_RGB = (0xFF, 0x4D, 0xD2)  # app.js CALIBRATED_COLOUR
 
 pytestmark = pytest.mark.browser
 
@@ -112,7 +113,7 @@ class _Page:
         )
         return value
 
-    def green_pixels(self) -> int:
+    def pixels_of(self, rgb: tuple[int, int, int] | None = None) -> int:
         count: int = self.page.evaluate(
             """([r, g, b]) => {
                 const canvas = document.getElementById("view");
@@ -123,7 +124,7 @@ class _Page:
                 }
                 return n;
             }""",
-            list(SMOOTHED_RGB),
+            list(rgb or SMOOTHED_RGB),
         )
         return count
 
@@ -156,7 +157,7 @@ def test_page_streams_a_video_and_draws_the_horizon(
             # Frames were sent at their own size (the clip is narrower than the send width).
             assert latest["image_size"] == [320, 180]
             # The thick smoothed line is on the canvas, where the last answer puts it.
-            assert page.green_pixels() > 320 * 2
+            assert page.pixels_of() > 320 * 2
             width = latest["image_size"][0]
             x = width // 2
             left, right = latest["smoothed"]["left"][1], latest["smoothed"]["right"][1]
@@ -166,6 +167,12 @@ def test_page_streams_a_video_and_draws_the_horizon(
             assert any(g > 200 and r < 120 and b < 160 for r, g, b in column), column
             readout = page.page.inner_text("#roll")
             assert readout.endswith("°")
+            # The calibrated line (dashed) and the learnt mount's readout.
+            assert latest["mount"]["frames"] >= 1 and "calibrated" in latest
+            assert page.pixels_of(CALIBRATED_RGB) > 50
+            mount = page.page.inner_text("#mount")
+            assert mount.startswith(("calibrating:", "calibrated:")) and "±" in mount
+            assert f"({latest['mount']['frames']} frames)" in mount
             # The latency readout's parts add up (same frames, means of parts = mean of the whole).
             parts = page.page.evaluate("() => window.horizonPage.latencyParts")
             assert parts["frames"] >= 1

@@ -1,11 +1,13 @@
 // The live page: frames of a local video file or the webcam are drawn to a canvas, JPEG-encoded
 // (canvas.toBlob) and sent over the service's websocket; each answer's horizon is overlaid live
-// (raw thin, smoothed thick) with roll, pitch and latency. Protocol: docs/service.md. No build step.
+// (raw thin, smoothed thick, calibrated dashed) with roll, pitch, the learnt mount and latency.
+// Protocol: docs/service.md. No build step.
 "use strict";
 
 (() => {
   const RAW_COLOUR = "#ffc400";
   const SMOOTHED_COLOUR = "#33ff66";
+  const CALIBRATED_COLOUR = "#ff4dd2";
   const WINDOW = 2; // frames sent but unanswered
   const JPEG_QUALITY = 0.8;
   const MAX_VIEW_WIDTH = 960;
@@ -228,15 +230,17 @@
     );
   }
 
-  function drawLine(line, imageSize, colour, width) {
+  function drawLine(line, imageSize, colour, width, dash = []) {
     const sx = view.width / imageSize[0];
     const sy = view.height / imageSize[1];
     viewContext.strokeStyle = colour;
     viewContext.lineWidth = width;
+    viewContext.setLineDash(dash);
     viewContext.beginPath();
     viewContext.moveTo(line.left[0] * sx, line.left[1] * sy);
     viewContext.lineTo(line.right[0] * sx, line.right[1] * sy);
     viewContext.stroke();
+    viewContext.setLineDash([]);
   }
 
   function draw() {
@@ -246,6 +250,11 @@
     const latest = page.latest;
     if (latest) {
       const scale = Math.max(1, view.height / 360);
+      // Calibrated under the smoothed line and wider: where the two agree its dashes edge it.
+      if (latest.calibrated) {
+        const dash = [12 * scale, 8 * scale];
+        drawLine(latest.calibrated, latest.image_size, CALIBRATED_COLOUR, 9 * scale, dash);
+      }
       drawLine(latest.smoothed, latest.image_size, SMOOTHED_COLOUR, 5 * scale);
       drawLine(latest.horizon, latest.image_size, RAW_COLOUR, 1.5 * scale);
     }
@@ -270,11 +279,22 @@
     requestAnimationFrame(tick);
   }
 
+  // "calibrating: roll +1.20 ± 0.64°, pitch -0.80 ± 0.12° (57 frames)", or "off".
+  function mountText(mount) {
+    if (!mount) return "off";
+    const deg = (v) => `${v >= 0 ? "+" : ""}${v.toFixed(2)}`;
+    return (
+      `${mount.status}: roll ${deg(mount.roll_deg)} ± ${mount.roll_sd_deg.toFixed(2)}°, ` +
+      `pitch ${deg(mount.pitch_deg)} ± ${mount.pitch_sd_deg.toFixed(2)}° (${mount.frames} frames)`
+    );
+  }
+
   function updateReadout() {
     const m = page.latest;
     if (m) {
       $("roll").textContent = `${m.pose.roll_deg >= 0 ? "+" : ""}${m.pose.roll_deg.toFixed(2)}°`;
       $("pitch").textContent = `${m.pose.pitch_deg >= 0 ? "+" : ""}${m.pose.pitch_deg.toFixed(2)}°`;
+      $("mount").textContent = mountText(m.mount);
     }
     const parts = meanTimings();
     page.latencyParts = parts;
