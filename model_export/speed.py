@@ -23,8 +23,14 @@ class OnnxStepper:
     """One onnxruntime session of an exported step, run repeatedly with its state fed back."""
 
     def __init__(
-        self, path: str | os.PathLike[str], batch: int, threads: int | None = None
+        self,
+        path: str | os.PathLike[str],
+        batch: int,
+        threads: int | None = None,
+        size: tuple[int, int] | None = None,
     ) -> None:
+        """``size`` ``(width, height)``: run a content-shaped model at that shape (default: the
+        metadata's input size)."""
         self.metadata = get_metadata(onnx.load(os.fspath(path), load_external_data=False))
         options = ort.SessionOptions()
         if threads:
@@ -36,9 +42,10 @@ class OnnxStepper:
         self.batch = batch
         self.names = [OFFSET_OUTPUT, SLOPE_OUTPUT] + [s.output for s in self.metadata.states]
         rng = np.random.default_rng(0)
-        shape = (batch, self.metadata.input_height, self.metadata.input_width, 3)
-        self.image = rng.integers(0, 256, shape, dtype=np.uint8)
-        self.state: list[np.ndarray] = zero_state(self.metadata, batch)
+        width, height = size or (self.metadata.input_width, self.metadata.input_height)
+        self.size = (width, height)
+        self.image = rng.integers(0, 256, (batch, height, width, 3), dtype=np.uint8)
+        self.state: list[np.ndarray] = zero_state(self.metadata, batch, width, height)
 
     def step(self) -> None:
         out = self.session.run(self.names, session_inputs(self.metadata, self.image, self.state))
