@@ -6,6 +6,10 @@ head. Matching the TensorFlow-trained weights needs BatchNorm ``eps = 1e-3`` and
 padding (asymmetric for stride 2 on even sizes); symmetric ``k // 2`` padding flips the top-1
 class (see /work/shared/STACK.md). Input normalisation is the Lite convention ``(x - 127) / 128``
 on RGB in [0, 255] (:data:`PIXEL_MEAN`, :data:`PIXEL_SCALE`).
+
+Traced with a symbolic input size (``horizon export --content-shaped``), a stride-2 "SAME" conv
+pads the constant it pads at every even size (``k - 2`` in total), which is exact for inputs that
+are multiples of 32, the trunk's stride.
 """
 
 from __future__ import annotations
