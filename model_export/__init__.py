@@ -8,6 +8,10 @@ Public API::
     report = check_parity(model, path, frames)          # frames (T, H, W, 3) uint8
     print(report.format()); assert report.passed
 
+    # content-shaped: dynamic H and W (stride multiples), the rule in the metadata
+    path = export_step_onnx(model, "runs/x/content.onnx", input_shape=InputShape("width", 448))
+    reports = check_parity_shapes(model, path, {(448, 128): frames_448x128})
+
 The graph's contract (names, dtypes, shapes, the ``horizon`` metadata) is
 :mod:`horizon.model_metadata`; the verb is ``horizon export`` (:mod:`model_export.cli`).
 Submodules import torch/onnxruntime, so this package imports them lazily.
@@ -21,8 +25,10 @@ _EXPORTS = {
     "export_step_onnx": "model_export.onnx_export",
     "build_metadata": "model_export.onnx_export",
     "read_metadata": "model_export.onnx_export",
+    "read_input_shape": "model_export.onnx_export",
     "ExportError": "model_export.onnx_export",
     "check_parity": "model_export.parity",
+    "check_parity_shapes": "model_export.parity",
     "ParityReport": "model_export.parity",
     "quantize_int8": "model_export.quantize",
     "compare_precision": "model_export.quantize",
