@@ -414,7 +414,8 @@ def build_rotated(
             n = length if len(labels) == 1 else len(labels)
             for copy in range(copies):
                 rng = np.random.default_rng([seed, index, copy])
-                name = f"{labels[0].sequence}_{tag}{copy:02d}"
+                # the folder's name: unique under src, where two sources' sequence names may not be
+                name = f"{folder.name}_{tag}{copy:02d}"
                 start = 0
                 if ups is not None and copies > 1:
                     start = round(copy * max(len(ups) - n, 0) / (copies - 1))

@@ -168,6 +168,14 @@ def test_rotated_dataset_is_exact_and_deterministic(tmp_path: Path, mode: str) -
             np.testing.assert_allclose(measured, label.horizon.y_at(columns + 0.5), atol=0.6)
 
 
+def test_sources_sharing_a_sequence_name_get_their_folders_names(tmp_path: Path) -> None:
+    src = tmp_path / "src"
+    write_sequence(src / "seq06", [Pose(0.1 * t, 0.0) for t in range(3)], "odometry_06")
+    write_sequence(src / "more_seq06", [Pose(1.0, 0.5)], "odometry_06")
+    written = rotation.build_rotated(src, tmp_path / "out", "remount", seed=1, length=2, log=print)
+    assert written == {"more_seq06_mount00": 2, "seq06_mount00": 3}
+
+
 unit_ups = st.tuples(st.floats(-20.0, 20.0), st.floats(-20.0, 20.0)).map(lambda rp: Pose(*rp).up())
 
 
