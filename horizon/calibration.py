@@ -14,9 +14,10 @@ network's line is turned into the camera's up vector with the stream's intrinsic
 is the sum of the **mount** ``m`` (a random walk with a tiny process variance ``q``: the camera's
 fixed orientation on the car, learnt over about ``time_constant_frames`` frames), the **road's
 deviation** ``d`` (an AR(1) process, ``d_t = phi d_(t-1) + w_t`` with ``phi = exp(-1 / tau)`` and
-stationary sd ``s``: the car pitching and rolling on the road) and the network's error ``v``
-(white, sd ``r``). A two-state Kalman filter estimates ``(m, d)``; the **calibrated** pose is
-``m + d``, the filter's estimate of the camera's true pose in this frame.
+stationary sd ``s``: the car pitching and rolling on the road) and the network's error ``v`` (an
+AR(1) process of sd ``r`` plus a small white part, heavier in the first frames of a stream while
+the network's recurrent state warms up). A three-state Kalman filter estimates ``(m, d, v)``; the
+**calibrated** pose is ``m + d``, the filter's estimate of the camera's true pose in this frame.
 
 Robust update (a frame the network gets badly wrong must not move a learnt mount): the innovation
 ``y`` is normalised by its predicted sd; beyond ``huber_sd`` its weight falls as ``huber_sd / |u|``
@@ -61,17 +62,21 @@ class CalibrationParams:
 
     Attributes:
         time_constant_frames: the mount's memory: its steady-state gain is about
-            ``1 / time_constant_frames`` (chosen on the validation drives 0013 and 04, as recorded
-            and re-mounted; docs/results/calibration/fit.py).
+            ``1 / time_constant_frames`` (200, chosen from 50/100/200 on the validation drives
+            0013 and 04, as recorded and re-mounted: docs/results/calibration/fit.py; 100 scored
+            within 0.02 points).
         road_roll_sd_deg, road_roll_tau_frames: the road's roll deviation (stationary sd, AR(1)
-            time constant in frames at 10 Hz), fitted to the OXTS packets of the recorded KITTI
-            drives 0009 and 0013 (docs/results/probes/road_motion.py; drive 0005 is report-only
-            and not used).
-        road_pitch_sd_deg, road_pitch_tau_frames: the same for pitch.
+            time constant in frames at 10 Hz), fitted to the 591 OXTS packets of the recorded KITTI
+            drives 0009 and 0013 (docs/results/probes/road_motion.py: 0.77 deg, 80 frames; drive
+            0005 is report-only and not used).
+        road_pitch_sd_deg, road_pitch_tau_frames: the same for pitch (0.22 deg, 9.9 frames).
         noise_roll_sd_deg, noise_pitch_sd_deg: the served default's per-frame error around its
-            per-sequence mean on the validation drives 0013 and 04 (docs/results/calibration/fit.py,
-            from ``horizon evaluate``'s per_frame.csv, poses with the service's default
-            intrinsics).
+            per-sequence mean on the validation drives 0013 and 04 as recorded (0.70 and 0.60 deg;
+            docs/results/calibration/fit.py, from ``horizon evaluate``'s per_frame.csv, poses with
+            the service's default intrinsics).
+        noise_roll_tau_frames, noise_pitch_tau_frames: the AR(1) time constant of that error (2,
+            chosen from 0.3 (white), 2 and 6.5 on the validation sets; its lag-1 fit there is
+            5.5 and 7.7 frames).
         prior_sd_deg: the mount's sd before any frame (no known mount); the prior mean is level.
         huber_sd: innovations beyond this many predicted sds lose weight (Huber).
         gate_sd: innovations beyond this many predicted sds are rejected ...
@@ -80,20 +85,24 @@ class CalibrationParams:
             ``gate_after_frames``).
         reopen_after_frames: consecutive rejected frames after which the mount is re-opened.
         calibrated_sd_deg: both mount sds below this: ``"calibrated"``.
+        warmup_var_factor, warmup_frames: the network's first frames after a (re)start, before its
+            recurrent state has warmed up, count as noisier: the error variance of frame ``t``
+            grows by ``warmup_var_factor * exp(-t / warmup_frames)`` times its own (16 over 5
+            frames, chosen from 0, 4 and 16 on the validation sets; 0: off).
         blend_until_calibrated: until an angle's mount sd is below ``calibrated_sd_deg``, pull
             its calibrated value toward the measurement (:func:`blend`); off by default (it lost
             on the validation sets, docs/results/calibration/fit.py).
     """
 
-    time_constant_frames: float = 50.0
+    time_constant_frames: float = 200.0
     road_roll_sd_deg: float = 0.77
     road_roll_tau_frames: float = 80.0
     road_pitch_sd_deg: float = 0.22
     road_pitch_tau_frames: float = 9.9
     noise_roll_sd_deg: float = 0.70
     noise_pitch_sd_deg: float = 0.60
-    noise_roll_tau_frames: float = 0.3
-    noise_pitch_tau_frames: float = 0.3
+    noise_roll_tau_frames: float = 2.0
+    noise_pitch_tau_frames: float = 2.0
     prior_sd_deg: float = 10.0
     huber_sd: float = 2.0
     gate_sd: float = 5.0
@@ -102,6 +111,8 @@ class CalibrationParams:
     reopen_after_frames: int = 100
     calibrated_sd_deg: float = 0.5
     blend_until_calibrated: bool = False
+    warmup_var_factor: float = 16.0
+    warmup_frames: float = 5.0
 
     def __post_init__(self) -> None:
         positive = {
@@ -117,6 +128,7 @@ class CalibrationParams:
             "gate_sd": self.gate_sd,
             "max_step_sd": self.max_step_sd,
             "calibrated_sd_deg": self.calibrated_sd_deg,
+            "warmup_frames": self.warmup_frames,
         }
         for name, value in positive.items():
             if not (math.isfinite(value) and value > 0):
@@ -124,6 +136,7 @@ class CalibrationParams:
         for name, value in {
             "road_roll_sd_deg": self.road_roll_sd_deg,
             "road_pitch_sd_deg": self.road_pitch_sd_deg,
+            "warmup_var_factor": self.warmup_var_factor,
         }.items():
             if not (math.isfinite(value) and value >= 0):
                 raise CalibrationError(f"calibration {name} must be >= 0, got {value}")
@@ -328,12 +341,16 @@ def _update(
     measured: float,
     params: CalibrationParams,
     robust: bool,
+    frames: int,
 ) -> tuple[AngleState, bool]:
     """One angle's measurement update; returns the posterior and whether the frame was accepted."""
     x, p = prior.arrays()
     innovation = measured - float(_H @ x)
     ph = p @ _H
-    s = float(_H @ ph) + model.white_var
+    white_var = model.white_var + params.warmup_var_factor * (
+        model.noise_var + model.white_var
+    ) * math.exp(-frames / params.warmup_frames)
+    s = float(_H @ ph) + white_var
     u = abs(innovation) / math.sqrt(s)
     if robust and u > params.gate_sd:
         return prior, False
@@ -378,7 +395,7 @@ def step(
         model = params.angle(which)
         prior = _predict(angle, model)
         predicted.append(prior)
-        posterior, accepted = _update(prior, model, measured, params, robust)
+        posterior, accepted = _update(prior, model, measured, params, robust, state.frames)
         angles.append(posterior)
         accepted_all = accepted_all and accepted
     if accepted_all:

@@ -26,7 +26,7 @@ PARAMS = CalibrationParams()
 
 
 def test_first_step_matches_a_hand_computed_kalman_update() -> None:
-    params = replace(PARAMS, time_constant_frames=10.0)
+    params = replace(PARAMS, time_constant_frames=10.0, warmup_var_factor=0.0)
     state = CalibrationState.start(params, MountPrior(1.0, -2.0, 2.0))
     new, pose = step(state, 3.0, -1.0)
     model = params.angle(0)  # roll
@@ -45,6 +45,18 @@ def test_first_step_matches_a_hand_computed_kalman_update() -> None:
     assert pose.roll_deg == pytest.approx(new.roll.mount + new.roll.road)
     assert pose.mount_roll_deg == new.roll.mount and pose.frames == 1
     assert state.frames == 0 and state.roll.mount == 1.0  # the old state is untouched
+
+
+def test_the_first_frames_count_less_while_the_network_warms_up() -> None:
+    prior = MountPrior(0.0, 0.0, 2.0)
+    cold = CalibrationState.start(replace(PARAMS, warmup_var_factor=0.0), prior)
+    warm = CalibrationState.start(replace(PARAMS, warmup_var_factor=16.0), prior)
+    model = PARAMS.angle(0)
+    p_m = 4.0 + model.mount_process_var
+    extra = 16.0 * (model.noise_var + model.white_var)  # at frame 0: exp(0) = 1
+    s = p_m + model.road_var + model.noise_var + model.white_var
+    assert step(warm, 1.0, 0.0)[0].roll.mount == pytest.approx(p_m / (s + extra))
+    assert step(cold, 1.0, 0.0)[0].roll.mount == pytest.approx(p_m / s)
 
 
 def test_a_constant_measurement_settles_the_mount_there() -> None:
@@ -178,5 +190,5 @@ def test_evaluate_gains_a_calibrated_row_with_bias_and_settling(tmp_path: Path) 
     assert raw["bias_left"] < 0 and raw["bias_left"] == pytest.approx(raw["bias_right"])
     assert set(doc["calibration"]["settle_frames"].values()) == {None}  # 12 frames: too few
     table = (tmp_path / "out" / "table.md").read_text()
-    assert "calibration (mount τ=50 frames)" in table and "stays above 0.5°" in table
+    assert "calibration (mount τ=200 frames)" in table and "stays above 0.5°" in table
     assert "model_calibrated_y_left" in (tmp_path / "out" / "per_frame.csv").read_text()
