@@ -1,0 +1,46 @@
+#!/bin/bash
+# Issue 30's fold campaign (protocol: docs/results/folds/README.md, written before any run).
+# Usage: docs/results/folds/train_folds.sh RUN [extra horizon-train args]; re-run to resume.
+#   p_WxH    date-free twin (single_effnet) from ImageNet: synthetic drives and York Urban only, so
+#            it may start either fold; input W x H, letterbox.
+#   fa_NAME  fold A (2011_09_30 held out), fb_NAME fold B (2011_09_26 held out): recipe NAME.
+# Data: docs/results/build_data.sh, then docs/results/folds/build_folds.sh.
+set -euo pipefail
+cd "$(dirname "$0")/../../.."
+F=data_cache/folds
+stem="backbone._conv_stem backbone._bn0"
+blocks() { for i in $(seq 0 "$1"); do printf ' backbone._blocks.%d.' "$i"; done; }
+COMMON="--batch-sequences 2 --clip-length 8 --clips-per-epoch 160 \
+ --workers 1 --threads 1 --preload --cache-mb 1500 --bn freeze-all --clip-grad 5 \
+ --optimizer adamw --weight-decay 0.01 --warmup-steps 50 --seed 3 --quiet --resume \
+ --keep-epochs --checkpoint-minutes 5 --freeze-prefix $stem $(blocks 2)"
+DATE_FREE="data_cache/synth_train:0.4 rotate:data_cache/synth_train:0.2 \
+ rotate:data_cache/yud/train:0.4"
+D9=../shared/data/kitti_raw/2011_09_26/2011_09_26_drive_0009_sync
+# Fold A trains on 2011_09_26, 09_28, 09_29 (every drive but 0005, report-only) and the date-free
+# sources; validates on 2011_09_30 (sequence 04, the sequence 05-10 frames, both cameras) as
+# recorded and re-mounted. Fold B trains on 2011_09_28, 09_29, 09_30 and the date-free sources;
+# validates on drive 0013 and the 2011_09_26 stills as recorded and re-mounted.
+FA_DATA="$DATE_FREE $F/a/train_video:0.15 imu:$F/a/train_video:0.2 imu:$F/a/train_stills:0.25"
+FB_DATA="$DATE_FREE $F/b/train_video:0.15 imu:$F/b/train_video:0.2 imu:$F/b/train_stills:0.25"
+FA_VAL="$F/a/val_video $F/a/val_video_remount $F/a/val_stills $F/a/val_stills_remount"
+FB_VAL="$F/b/val_video $F/b/val_video_remount $F/b/val_stills $F/b/val_stills_remount"
+run=$1; shift
+shape() { printf 'input_width=%s input_height=%s fit=letterbox' "${1%x*}" "${1#*x}"; }
+case $run in
+  p_*) size=${run#p_}
+    stage="--preset single_effnet --data $DATE_FREE --val data_cache/synth_val --epochs 6 \
+      --lr 0.0005 --model-option $(shape "$size")";;
+  fa_*|fb_*) fold=${run:1:1} recipe=${run#f?_}
+    if [ "$fold" = a ]; then data=$FA_DATA val=$FA_VAL; else data=$FB_DATA val=$FB_VAL; fi
+    case $recipe in
+      # r1: the date-free twin at 448x128, 6 epochs at a fine-tuning rate, OXTS motion of 0009
+      r1) stage="--preset single_effnet --init-from runs/folds/p_448x128/last.pt --epochs 6 \
+        --lr 0.0002 --motion-from $D9";;
+      *) echo "unknown recipe $recipe" >&2; exit 2;;
+    esac
+    stage="$stage --data $data --val $val";;
+  *) echo "unknown run $run" >&2; exit 2;;
+esac
+# shellcheck disable=SC2086
+exec .venv/bin/horizon train $COMMON $stage --out runs/folds/$run "$@"
