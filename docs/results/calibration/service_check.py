@@ -1,0 +1,102 @@
+"""Stream labelled sequences through the service's own per-frame path and score its three lines.
+
+Each sequence runs through a fresh :class:`service.stream.StreamState` (the served model
+``models/default.onnx`` by default, the service's default smoothing and calibration) exactly as a
+websocket stream would (:func:`service.stream.process_frame`; PNG frames decode losslessly), and the
+raw, smoothed and calibrated lines are scored against the labels: AUC, A_TV, mean border bias, and
+the frames until the mount's sd is under 0.5 degrees. ``--intrinsics labels`` sends each sequence's
+own K (a client that knows its camera); the default is the service's default intrinsics.
+
+Usage: python docs/results/calibration/service_check.py DATASET... [--model models/default.onnx]
+    [--intrinsics default|labels]
+(a DATASET is a sequence folder or a folder of them in the label format, e.g. what ``horizon data kitti``
+writes; docs/results/build_data.sh builds every set of the campaign.)
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from horizon.calibration import CalibrationParams
+from horizon.data.labels import read_labels
+from horizon.geometry import max_horizon_error
+from horizon.metrics import average_total_variation, horizon_auc
+from service.engine import Engine
+from service.stream import StreamState, process_frame
+
+
+def sequences(dataset: Path) -> list[Path]:
+    """The sequence folders of a dataset (or the dataset itself, when it is one sequence)."""
+    if (dataset / "labels.jsonl").is_file():
+        return [dataset]
+    return sorted(p for p in dataset.iterdir() if (p / "labels.jsonl").is_file())
+
+
+def score(dataset: Path, engine: Engine, own_intrinsics: bool) -> dict[str, object]:
+    errors: dict[str, list[list[float]]] = {"raw": [], "smoothed": [], "calibrated": []}
+    bias: dict[str, list[float]] = {name: [] for name in errors}
+    settle: list[int | None] = []
+    for folder in sequences(dataset):
+        labels = read_labels(folder)
+        stream = StreamState(folder.name, "", engine.zero_state(), calibration=CalibrationParams())
+        if own_intrinsics:
+            stream.configure(intrinsics=labels[0].intrinsics)
+        per: dict[str, list[float]] = {name: [] for name in errors}
+        settled = None
+        for index, label in enumerate(labels):
+            bgr = cv2.imread(str(folder / label.image), cv2.IMREAD_COLOR)
+            if bgr is None:
+                raise SystemExit(f"{folder / label.image}: not an image")
+            rgb = np.ascontiguousarray(bgr[:, :, ::-1], dtype=np.uint8)
+            estimate = process_frame(engine, stream, rgb)
+            mount = estimate.mount
+            assert mount is not None and estimate.calibrated is not None
+            if settled is None and max(mount.mount_roll_sd_deg, mount.mount_pitch_sd_deg) < 0.5:
+                settled = index + 1
+            truth = label.horizon
+            for name, line in (
+                ("raw", estimate.raw),
+                ("smoothed", estimate.smoothed),
+                ("calibrated", estimate.calibrated),
+            ):
+                per[name].append(max_horizon_error(line, truth))
+                bias[name].append(
+                    0.5 * ((line.y_left - truth.y_left) + (line.y_right - truth.y_right))
+                )
+        for name in errors:
+            errors[name].append(per[name])
+        settle.append(settled)
+    return {
+        name: {
+            "auc": 100 * horizon_auc([e for s in seqs for e in s]),
+            "atv": 1000 * average_total_variation(seqs),
+            "bias_px": float(np.mean(bias[name])),
+        }
+        for name, seqs in errors.items()
+    } | {"settle_frames": settle}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("datasets", type=Path, nargs="+")
+    parser.add_argument("--model", type=Path, default=Path("models/default.onnx"))
+    parser.add_argument("--intrinsics", choices=("default", "labels"), default="default")
+    args = parser.parse_args()
+    engine = Engine(args.model)
+    for dataset in args.datasets:
+        row = score(dataset, engine, args.intrinsics == "labels")
+        cells = "  ".join(
+            f"{m} {row[m]['auc']:.2f}/{row[m]['atv']:.2f}/{row[m]['bias_px']:+.2f}"  # type: ignore[index]
+            for m in ("raw", "smoothed", "calibrated")
+        )
+        settled = [f for f in row["settle_frames"] if f is not None]  # type: ignore[attr-defined]
+        span = f"{min(settled)}-{max(settled)}" if settled else "never"
+        print(f"{dataset.name:24s} AUC/A_TV/bias px: {cells}  settle {span}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
