@@ -182,7 +182,8 @@ class StreamSession:
                 engine.zero_state(),
                 smoothing=settings.smoothing,
                 drop_policy=settings.drop_policy,
-                calibration=settings.calibration_params(),
+                calibration=settings.calibration_params() if settings.calibration else None,
+                calibration_defaults=settings.calibration_params(),
             )
 
         stream_id = start.stream_id if start else None

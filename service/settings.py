@@ -130,8 +130,7 @@ class Settings(BaseSettings):
             return [key.strip() for key in value.split(",") if key.strip()]
         return value
 
-    def calibration_params(self) -> CalibrationParams | None:
-        """The streams' default mount estimator (None: calibration off)."""
-        if not self.calibration:
-            return None
+    def calibration_params(self) -> CalibrationParams:
+        """The constants of the streams' mount estimator (used when ``calibration`` is on, or
+        when a stream turns it on)."""
         return CalibrationParams(time_constant_frames=self.calibration_time_constant_frames)

@@ -104,6 +104,8 @@ class StreamState:
         drop_policy: ``"latest"`` or ``"none"`` (applied by the websocket handler).
         calibration: the mount estimator's constants, or None for calibration off.
         mount: a known mount to start the estimator from (None: level, wide sd).
+        calibration_defaults: the constants a client's ``enabled: true`` starts from when
+            ``calibration`` is None (default: ``calibration``, else :class:`CalibrationParams`).
     """
 
     def __init__(
@@ -116,6 +118,7 @@ class StreamState:
         drop_policy: DropPolicy = "latest",
         calibration: CalibrationParams | None = None,
         mount: MountPrior | None = None,
+        calibration_defaults: CalibrationParams | None = None,
     ) -> None:
         self.stream_id = stream_id
         self.resume_token = resume_token
@@ -130,6 +133,7 @@ class StreamState:
         self.errors = 0
         self._smoothed: tuple[float, float] | None = None
         self._smoothed_frames = 0  # frames in the average since the start or the last reset
+        self.calibration_defaults = calibration_defaults or calibration or CalibrationParams()
         self.calibration: CalibrationState | None = (
             None if calibration is None else CalibrationState.start(calibration, mount)
         )
@@ -162,17 +166,18 @@ class StreamState:
         time_constant_frames: float | None = None,
         mount: MountPrior | None = None,
     ) -> None:
-        """Turn calibration on or off, change its time constant (the learnt mount is kept) or
-        start it again from a known ``mount``; None leaves a part as it is.
+        """Turn calibration on (``enabled=True``, from its start point) or off, change its time
+        constant (the learnt mount is kept) or start it again from a known ``mount``; None leaves
+        a part as it is, and a stream with calibration off stays off unless ``enabled`` is True.
 
         Raises:
             CalibrationError: a time constant below 1 frame.
         """
-        if enabled is False:
+        if enabled is False or (self.calibration is None and not enabled):
             self.calibration = None
             return
         current = self.calibration
-        params = current.params if current is not None else CalibrationParams()
+        params = current.params if current is not None else self.calibration_defaults
         if time_constant_frames is not None:
             params = replace(params, time_constant_frames=float(time_constant_frames))
         if current is None or mount is not None:

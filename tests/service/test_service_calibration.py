@@ -66,6 +66,12 @@ def test_configure_calibration(toy_models: dict[str, Path]) -> None:
     stream.configure_calibration(enabled=False)
     assert stream.calibration is None
     assert process_frame(engine, stream, frames[0]).mount is None
+    stream.configure_calibration(time_constant_frames=30.0)  # off stays off
+    assert stream.calibration is None
+    stream.configure_calibration(enabled=True, time_constant_frames=30.0)
+    assert stream.calibration == CalibrationState.start(
+        CalibrationParams(time_constant_frames=30.0)
+    )
 
 
 def test_calibration_over_real_sockets(toy_models: dict[str, Path]) -> None:
@@ -141,6 +147,20 @@ def test_calibration_over_real_sockets(toy_models: dict[str, Path]) -> None:
     assert "calibrated" not in plain and "mount" not in plain
     assert "calibrated" not in off[0] and "mount" not in off[0]
     assert "horizon" in rest and "mount" not in rest and "calibrated" not in rest
+
+
+def test_calibration_off_by_setting_and_on_by_the_stream(toy_models: dict[str, Path]) -> None:
+    settings = make_settings(
+        toy_models["temporal"], calibration=False, calibration_time_constant_frames=60
+    )
+    _, encoded = png_frames(1, 160, 120, seed=44)
+    with running_server(create_app(settings), settings) as (base, _):
+        _, off = asyncio.run(stream_images(_ws(base), encoded))
+        _, on = asyncio.run(
+            stream_images(_ws(base), encoded, start={"calibration": {"enabled": True}})
+        )
+    assert "mount" not in off[0]
+    assert on[0]["mount"]["frames"] == 1
 
 
 def test_a_resumed_stream_keeps_its_mount(toy_models: dict[str, Path]) -> None:
