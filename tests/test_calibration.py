@@ -192,3 +192,13 @@ def test_evaluate_gains_a_calibrated_row_with_bias_and_settling(tmp_path: Path) 
     table = (tmp_path / "out" / "table.md").read_text()
     assert "calibration (mount τ=200 frames)" in table and "stays above 0.5°" in table
     assert "model_calibrated_y_left" in (tmp_path / "out" / "per_frame.csv").read_text()
+
+
+def test_horizon_evaluate_has_calibration_on_by_default() -> None:
+    from horizon import evaluation
+
+    parse = evaluation.build_parser().parse_args
+    base = ["--model", "m.onnx", "--data", "d", "--out", "o"]
+    assert not parse(base).no_calibration
+    assert parse(base).calibration_time_constant == CalibrationParams().time_constant_frames
+    assert parse([*base, "--no-calibration"]).no_calibration
