@@ -124,6 +124,21 @@ def noise_tau(sets: dict[str, Any]) -> dict[str, float]:
     return {"roll": float(-1 / np.log(rho[0])), "pitch": float(-1 / np.log(rho[1]))}
 
 
+def warmup_profile(sets: dict[str, Any], names: tuple[str, ...]) -> np.ndarray:
+    """``(10, 2)``: the network's squared pose error deviation in frames 0-1, 2-3, ... 18-19 over
+    the variance of its frames 20 on, per angle, averaged over the sequences of at least 40 frames
+    (how much worse the first frames are, while the recurrent state warms up)."""
+    ratios = []
+    for name in names:
+        for seq in sets[name].values():
+            err = pose_errors(seq)
+            if len(err) >= 40:
+                late = err[20:]
+                ratios.append((err[:20] - late.mean(axis=0)) ** 2 / late.var(axis=0))
+    stacked = np.stack(ratios)
+    return np.stack([stacked[:, t : t + 2].mean(axis=(0, 1)) for t in range(0, 20, 2)])
+
+
 def scores(sets: dict[str, Any], name: str, params: CalibrationParams) -> dict[str, Any]:
     """Raw, smoothed and calibrated AUC, A_TV and bias of one set; frames to settle per sequence."""
     errors: dict[str, list[list[float]]] = defaultdict(list)
@@ -168,6 +183,12 @@ def main() -> None:
         noise_pitch_sd_deg=round(noise["noise_pitch_sd_deg"], 2),
     )
     print("noise time constant (lag-1 autocorrelation):", noise_tau(sets))
+    for label, names in (("validation", VALIDATION), ("report-only", REPORT_ONLY)):
+        profile = warmup_profile(sets, names)
+        print(
+            f"first frames' error over the later variance, {label} (roll/pitch, frames 0-1, "
+            "2-3, ...): " + ", ".join(f"{r:.1f}/{p:.1f}" for r, p in profile)
+        )
     choice = {}
     grid = product(MOUNT_TAUS, NOISE_TAUS, WARMUP_FACTORS, (False, True))
     for tau, noise_tau_frames, warmup, blend in grid:
