@@ -225,8 +225,8 @@ class AngleState:
     @classmethod
     def of(cls, mean: FloatArray, cov: FloatArray) -> AngleState:
         sym = 0.5 * (cov + cov.T)
-        m0, m1, m2 = (float(v) for v in mean)
-        return cls((m0, m1, m2), tuple(float(v) for v in sym.ravel()))
+        m0, m1, m2 = mean.tolist()
+        return cls((m0, m1, m2), tuple(sym.ravel().tolist()))
 
 
 @dataclass(frozen=True)
@@ -324,15 +324,15 @@ _H = np.array([1.0, 1.0, 1.0])
 
 def _predict(state: AngleState, model: AngleModel) -> AngleState:
     x, p = state.arrays()
-    f = np.diag([1.0, model.road_phi, model.noise_phi])
-    q = np.diag(
+    f = np.array([1.0, model.road_phi, model.noise_phi])  # the transition is diagonal
+    q = np.array(
         [
             model.mount_process_var,
             model.road_var * (1.0 - model.road_phi**2),
             model.noise_var * (1.0 - model.noise_phi**2),
         ]
     )
-    return AngleState.of(f @ x, f @ p @ f.T + q)
+    return AngleState.of(f * x, p * np.outer(f, f) + np.diag(q))
 
 
 def _update(
