@@ -197,7 +197,11 @@ class _Outputs:
         self.recent_rtt: deque[float] = deque(maxlen=30)
         self.last_mount: dict[str, Any] | None = None
         self.bar = tqdm(
-            total=total, unit="frame", disable=args.quiet, dynamic_ncols=True, file=sys.stderr
+            total=total,
+            unit="frame",
+            disable=True if args.quiet else None,
+            dynamic_ncols=True,
+            file=sys.stderr,
         )
 
     def __call__(self, frame: Frame, result: FrameResult) -> None:
