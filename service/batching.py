@@ -13,15 +13,19 @@ on fewer intra-op threads), a call that finds no other call running and nothing 
 ``engine`` (all cores: the lowest latency for one stream); the others run on ``parallel_engine``,
 so under load each core runs its own frame instead of sharing every frame's convolutions. A
 stream's own steps stay in order because it waits for one step's answer before it queues the next.
+
+A micro-batch holds frames of one input shape only (a content-shaped model's streams run at their
+own shapes): a call gathers the oldest queued frame and then only queued frames of its shape; the
+others wait, in order, for a later call (:class:`ShapeQueue`).
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
-import queue
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -36,6 +40,51 @@ class _Request:
     state: RecurrentState
     future: asyncio.Future[StepResult]
     loop: asyncio.AbstractEventLoop
+
+
+class ShapeQueue:
+    """A thread-safe FIFO of step requests that hands out the oldest one, or the oldest one of a
+    given image shape (``None`` items are the workers' stop sentinels)."""
+
+    def __init__(self) -> None:
+        self._items: deque[_Request | None] = deque()
+        self._ready = threading.Condition()
+
+    def put(self, item: _Request | None) -> None:
+        with self._ready:
+            self._items.append(item)
+            self._ready.notify_all()
+
+    def get(self) -> _Request | None:
+        """The oldest item (waits for one)."""
+        with self._ready:
+            while not self._items:
+                self._ready.wait()
+            return self._items.popleft()
+
+    def get_matching(self, shape: tuple[int, ...], deadline: float) -> _Request | None:
+        """The oldest request whose image has ``shape``, waiting until ``deadline``
+        (``time.perf_counter()``) for one; None when none comes in time. A stop sentinel ends the
+        search: nothing behind it is taken, and it stays queued."""
+        with self._ready:
+            while True:
+                for index, item in enumerate(self._items):
+                    if item is None:
+                        return None
+                    if item.image.shape == shape:
+                        del self._items[index]
+                        return item
+                remaining = deadline - time.perf_counter()
+                if remaining <= 0:
+                    return None
+                self._ready.wait(remaining)
+
+    def qsize(self) -> int:
+        with self._ready:
+            return len(self._items)
+
+    def empty(self) -> bool:
+        return self.qsize() == 0
 
 
 def _resolve(future: asyncio.Future[StepResult], result: StepResult | BaseException) -> None:
@@ -85,7 +134,7 @@ class InferenceScheduler:
         self.micro_batching = self.max_batch_size > 1
         self.batch_wait_s = batch_wait_ms / 1000.0
         self.observer = observer
-        self._queue: queue.Queue[_Request | None] = queue.Queue()
+        self._queue = ShapeQueue()
         self._threads: list[threading.Thread] = []
         self._lock = threading.Lock()
 
@@ -126,23 +175,16 @@ class InferenceScheduler:
         return await future
 
     # -- worker -----------------------------------------------------------------------------------
-    def _collect(self, first: _Request) -> tuple[list[_Request], bool]:
+    def _collect(self, first: _Request) -> list[_Request]:
+        """``first`` and up to ``max_batch_size - 1`` queued requests of its image shape."""
         batch = [first]
         deadline = time.perf_counter() + self.batch_wait_s
         while len(batch) < self.max_batch_size:
-            try:
-                remaining = deadline - time.perf_counter()
-                item = (
-                    self._queue.get(timeout=remaining)
-                    if remaining > 0
-                    else self._queue.get_nowait()
-                )
-            except queue.Empty:
+            item = self._queue.get_matching(first.image.shape, deadline)
+            if item is None:
                 break
-            if item is None:  # a stop sentinel: this worker ends after its batch
-                return batch, True
             batch.append(item)
-        return batch, False
+        return batch
 
     def _claim(self) -> Engine:
         """The engine for the call about to start: ``engine`` when it is the only one."""
@@ -158,7 +200,7 @@ class InferenceScheduler:
             first = self._queue.get()
             if first is None:
                 return
-            batch, stopping = self._collect(first) if self.max_batch_size > 1 else ([first], False)
+            batch = self._collect(first) if self.max_batch_size > 1 else [first]
             engine = self._claim()
             started = time.perf_counter()
             results: list[StepResult] | BaseException
@@ -176,5 +218,3 @@ class InferenceScheduler:
                 outcome = results if isinstance(results, BaseException) else results[index]
                 with contextlib.suppress(RuntimeError):  # the event loop is closed
                     request.loop.call_soon_threadsafe(_resolve, request.future, outcome)
-            if stopping:
-                return

@@ -6,6 +6,12 @@ model input size, recurrent state ``h_in_i/c_in_i -> h_out_i/c_out_i`` and outpu
 stream state: callers pass each stream's arrays in and get the next ones back, so several streams'
 frames can share one call (states stacked along the batch axis and scattered back, like Triton's
 sequence batcher; see :mod:`service.batching`).
+
+A *content-shaped* model (its metadata has ``input_shape``, :class:`horizon.imaging.InputShape`)
+runs each stream at a shape chosen from the stream's first frame (the frame at its own aspect, no
+letterbox); its recurrent state's spatial size follows that shape. The engine exposes the rule as
+:attr:`Engine.input_shape` and takes a ``shape`` wherever a fit or a zero state is made; ``None``
+means "not chosen yet" (the frame's own choice). A fixed-shape model ignores ``shape``.
 """
 
 from __future__ import annotations
@@ -21,6 +27,7 @@ import numpy.typing as npt
 import onnxruntime as ort
 
 from horizon.geometry import ImageFit
+from horizon.imaging import InputShape, InputShapeError
 from horizon.model_metadata import (
     IMAGE_INPUT,
     METADATA_KEY,
@@ -32,11 +39,20 @@ from horizon.model_metadata import (
 from service.framing import PreparedFrame, prepare_encoded, prepare_rgb
 from service.images import ImageHeader
 
-__all__ = ["Engine", "ModelError", "PreparedFrame", "RecurrentState", "StepResult", "UInt8Image"]
+__all__ = [
+    "Engine",
+    "ModelError",
+    "PreparedFrame",
+    "RecurrentState",
+    "Shape",
+    "StepResult",
+    "UInt8Image",
+]
 
 UInt8Image = npt.NDArray[np.uint8]
 Float32Array = npt.NDArray[np.float32]
 RecurrentState = tuple[Float32Array, ...]
+Shape = tuple[int, int]  # a model input size, (width, height)
 
 
 class ModelError(RuntimeError):
@@ -100,6 +116,7 @@ class Engine:
         except Exception as exc:  # onnxruntime raises its own untyped errors
             raise ModelError(f"onnxruntime cannot load {self.path}: {exc}") from exc
         self.metadata = self._read_metadata()
+        self.input_shape = self._read_input_shape()
         self.max_batch_size = self._validate()
         with self.path.open("rb") as handle:
             self.sha256 = hashlib.sha256(handle.read()).hexdigest()
@@ -114,6 +131,13 @@ class Engine:
         try:
             return ModelMetadata.from_json(props[METADATA_KEY])
         except MetadataError as exc:
+            raise ModelError(f"{self.path}: {exc}") from exc
+
+    def _read_input_shape(self) -> InputShape | None:
+        props = self.session.get_modelmeta().custom_metadata_map
+        try:
+            return InputShape.from_metadata_json(props[METADATA_KEY])
+        except InputShapeError as exc:
             raise ModelError(f"{self.path}: {exc}") from exc
 
     def _validate(self) -> int | None:
@@ -133,6 +157,8 @@ class Engine:
         for got, want, what in zip(
             (height, width, channels), expected, ("H", "W", "C"), strict=True
         ):
+            if self.input_shape is not None and what != "C":
+                continue  # content-shaped: H and W follow the chosen shape
             if isinstance(got, int) and got != want:
                 raise ModelError(
                     f"{self.path}: input '{IMAGE_INPUT}' has {what}={got} but the metadata says {want}"
@@ -163,29 +189,75 @@ class Engine:
     def temporal(self) -> bool:
         return bool(self.metadata.states)
 
-    def zero_state(self) -> RecurrentState:
-        """The state that starts a stream: zeros, one ``(1, C, h, w)`` array per state input."""
-        return tuple(np.zeros((1, *s.shape), dtype=np.float32) for s in self.metadata.states)
+    @property
+    def content_shaped(self) -> bool:
+        """True when the input shape is chosen per stream (the metadata has ``input_shape``)."""
+        return self.input_shape is not None
 
-    def fit_for(self, width: int, height: int) -> ImageFit:
-        """How an image of ``width x height`` maps into the model input (the metadata's ``fit``)."""
+    @property
+    def fixed_shape(self) -> Shape:
+        """The metadata's input ``(width, height)`` (a content-shaped model's reference size)."""
+        return self.metadata.input_width, self.metadata.input_height
+
+    def shape_for(self, width: int, height: int, shape: Shape | None = None) -> Shape:
+        """The input ``(width, height)`` a frame of ``width x height`` runs at.
+
+        Args:
+            width, height: the sent frame's size.
+            shape: the stream's committed shape, or None when it has none yet (the frame's own
+                choice, :meth:`InputShape.choose`); a fixed-shape model ignores it.
+        """
+        if self.input_shape is None:
+            return self.fixed_shape
+        if shape is not None:
+            return int(shape[0]), int(shape[1])
+        return self.input_shape.choose(width, height)
+
+    def zero_state(self, shape: Shape | None = None) -> RecurrentState:
+        """The state that starts a stream: zeros, one ``(1, C, h, w)`` array per state input.
+
+        A content-shaped model's state at input ``shape`` (None: the metadata's reference size).
+        """
+        specs = [s.shape for s in self.metadata.states]
+        if self.input_shape is not None and shape is not None and shape != self.fixed_shape:
+            try:
+                specs = self.input_shape.state_shapes(specs, int(shape[0]), int(shape[1]))
+            except InputShapeError as exc:
+                raise ValueError(f"{self.path}: {exc}") from exc
+        return tuple(np.zeros((1, *s), dtype=np.float32) for s in specs)
+
+    def fit_for(self, width: int, height: int, shape: Shape | None = None) -> ImageFit:
+        """How an image of ``width x height`` maps into the model input.
+
+        A fixed-shape model: the metadata's ``fit`` into its input size. A content-shaped model: a
+        stretch into the frame's own choice when ``shape`` is None or equals it, else a letterbox
+        into ``shape`` (:meth:`InputShape.fit_for_frame`).
+        """
         meta = self.metadata
-        return ImageFit.create(meta.fit, width, height, meta.input_width, meta.input_height)
+        if self.input_shape is None:
+            return ImageFit.create(meta.fit, width, height, meta.input_width, meta.input_height)
+        if shape is None:
+            return self.input_shape.content_fit(width, height)
+        return self.input_shape.fit_for_frame(width, height, shape)
 
-    def prepare(self, rgb: UInt8Image, reduce: bool = True) -> PreparedFrame:
-        """Fit a decoded RGB ``(H, W, 3)`` frame to the model input (see :mod:`service.framing`)."""
+    def prepare(
+        self, rgb: UInt8Image, reduce: bool = True, shape: Shape | None = None
+    ) -> PreparedFrame:
+        """Fit a decoded RGB ``(H, W, 3)`` frame to the model input (see :mod:`service.framing`);
+        ``shape`` as in :meth:`fit_for`."""
         height, width = rgb.shape[:2]
-        return prepare_rgb(rgb, self.fit_for(width, height), self.metadata.pad_value, reduce)
+        return prepare_rgb(rgb, self.fit_for(width, height, shape), self.metadata.pad_value, reduce)
 
     def prepare_encoded(
-        self, data: bytes, header: ImageHeader, reduce: bool = True
+        self, data: bytes, header: ImageHeader, reduce: bool = True, shape: Shape | None = None
     ) -> PreparedFrame:
-        """Decode an encoded frame (at reduced scale where the fit shrinks it) and fit it.
+        """Decode an encoded frame (at reduced scale where the fit shrinks it) and fit it;
+        ``shape`` as in :meth:`fit_for`.
 
         Raises:
             BadImage: the bytes do not decode, or decode to another size than the header's.
         """
-        fit = self.fit_for(header.width, header.height)
+        fit = self.fit_for(header.width, header.height, shape)
         return prepare_encoded(data, header, fit, self.metadata.pad_value, reduce)
 
     def run(
@@ -194,17 +266,24 @@ class Engine:
         """One model step for several independent frames (one per stream), in one call.
 
         Args:
-            images: fitted ``(input_height, input_width, 3)`` uint8 images.
+            images: fitted ``(input_height, input_width, 3)`` uint8 images, all of one shape (a
+                content-shaped model's streams of different shapes never share a call).
             states: each frame's current state (as :meth:`zero_state`), same order.
 
         Returns:
             One :class:`StepResult` per frame, in order.
+
+        Raises:
+            ValueError: the counts differ, or the images are not all of one shape.
         """
         count = len(images)
         if count != len(states):
             raise ValueError(f"{count} images but {len(states)} states")
         if count == 0:
             return []
+        shapes = {image.shape for image in images}
+        if len(shapes) > 1:
+            raise ValueError(f"one call takes images of one shape, got {sorted(shapes)}")
         if self.max_batch_size is not None and count > self.max_batch_size:
             head = self.run(images[: self.max_batch_size], states[: self.max_batch_size])
             return head + self.run(images[self.max_batch_size :], states[self.max_batch_size :])
@@ -235,6 +314,8 @@ class Engine:
         """What ``GET /v1/models`` and the ``started`` message say about the model."""
         meta = asdict(self.metadata)
         meta["states"] = [asdict(s) for s in self.metadata.states]
+        if self.input_shape is not None:  # a fixed-shape model's info stays as it was
+            meta["input_shape"] = self.input_shape.to_dict()
         return {
             "name": self.name,
             "file": self.path.name,

@@ -58,6 +58,11 @@ class PreparedFrame:
     height: int
     reduction: int = 1
 
+    @property
+    def input_size(self) -> tuple[int, int]:
+        """The model input ``(width, height)`` the frame was fitted to."""
+        return int(self.image.shape[1]), int(self.image.shape[0])
+
 
 def reduction_for(fit: ImageFit) -> int:
     """The largest ``k`` in 1, 2, 4, 8 with ``k * max(scale_x, scale_y) <= 1``."""

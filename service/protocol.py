@@ -12,6 +12,11 @@ Calibration (:mod:`horizon.calibration`, on by default): ``start`` and ``config`
 ``"calibration": {"enabled": bool, "time_constant_frames": float, "mount": {"roll_deg", "pitch_deg",
 "sd_deg"}}`` (every part optional); each ``horizon`` answer then carries ``calibrated`` (a line ``H``,
 the fused estimate) and ``mount`` (the mount estimate after the frame). REST answers have neither.
+
+Content-shaped models (metadata ``input_shape``): ``horizon`` answers and REST answers carry
+``input_size: [w, h]``, the model input the frame ran at (the stream's shape, chosen at its first
+answered frame); ``started.model.metadata.input_shape`` states the rule. Fixed-shape models' messages
+have neither, byte for byte as before.
 """
 
 from __future__ import annotations
@@ -237,6 +242,7 @@ class HorizonMessage(BaseModel):
     seq: Any = None
     timestamp: Any = None
     image_size: tuple[int, int]
+    input_size: tuple[int, int] | None = None
     horizon: HorizonModel
     smoothed: HorizonModel
     calibrated: HorizonModel | None = None
@@ -285,9 +291,11 @@ class StoppedMessage(BaseModel):
 
 # -- REST -----------------------------------------------------------------------------------------
 class HorizonResponse(BaseModel):
-    """``POST /v1/horizon``: one image, the model from a zero state."""
+    """``POST /v1/horizon``: one image, the model from a zero state (a content-shaped model at the
+    image's own shape, ``input_size``)."""
 
     image_size: tuple[int, int]
+    input_size: tuple[int, int] | None = None
     horizon: HorizonModel
     pose: PoseModel
     latency_ms: float
@@ -322,6 +330,7 @@ def horizon_message(
         seq=seq,
         timestamp=timestamp,
         image_size=(estimate.width, estimate.height),
+        input_size=estimate.input_size,
         horizon=HorizonModel.of(estimate.raw),
         smoothed=HorizonModel.of(estimate.smoothed),
         calibrated=None if estimate.calibrated is None else HorizonModel.of(estimate.calibrated),

@@ -32,6 +32,7 @@ from service.auth import key_is_valid, request_key
 from service.connection import Disconnected
 from service.context import ServiceContext
 from service.controls import apply_calibration_option, apply_control
+from service.engine import PreparedFrame, Shape
 from service.images import ImageError, ImageTooLarge
 from service.logs import log_event
 from service.pipeline import Control, FramePipeline, Outcome, QueuedFrame
@@ -184,6 +185,7 @@ class StreamSession:
                 drop_policy=settings.drop_policy,
                 calibration=settings.calibration_params() if settings.calibration else None,
                 calibration_defaults=settings.calibration_params(),
+                zero_state_at=engine.zero_state if engine.content_shaped else None,
             )
 
         stream_id = start.stream_id if start else None
@@ -246,15 +248,21 @@ class StreamSession:
     # -- processing -------------------------------------------------------------------------------
     def _start_decode(self, item: QueuedFrame) -> None:
         if item.decoded is None and item.error is None and item.header is not None:
-            loop = asyncio.get_running_loop()
-            engine, header, data = self.context.engine, item.header, item.data
-            reduce = self.settings.decode_reduced
-            item.decoded = asyncio.ensure_future(
-                loop.run_in_executor(
-                    self.context.decode_pool,
-                    lambda: engine.prepare_encoded(data, header, reduce),
-                )
+            item.decoded = self._decode(item, self.require_stream().input_shape)
+
+    def _decode(self, item: QueuedFrame, shape: Shape | None) -> asyncio.Future[PreparedFrame]:
+        """Decode and fit ``item`` on the decode pool into ``shape`` (see :meth:`Engine.fit_for`)."""
+        loop = asyncio.get_running_loop()
+        engine, header, data = self.context.engine, item.header, item.data
+        if header is None:
+            raise RuntimeError(f"frame {item.frame} has no header to decode")
+        reduce = self.settings.decode_reduced
+        return asyncio.ensure_future(
+            loop.run_in_executor(
+                self.context.decode_pool,
+                lambda: engine.prepare_encoded(data, header, reduce, shape),
             )
+        )
 
     async def _process(self) -> None:
         try:
@@ -296,13 +304,20 @@ class StreamSession:
             raise RuntimeError(f"frame {item.frame} has no decode task")
         try:
             prepared = await item.decoded
+            # A content-shaped stream's frame decoded ahead before the stream's shape was
+            # committed (or before a reset) is fitted again into the shape it runs at now.
+            shape = stream.input_shape
+            if prepared.fit != self.context.engine.fit_for(prepared.width, prepared.height, shape):
+                prepared = await self._decode(item, shape)
         except ImageError as exc:
             self.consecutive_errors += 1
             code = "too_large" if isinstance(exc, ImageTooLarge) else "bad_image"
             await self.error(code, str(exc), item.frame)
             return
         decoded_at = time.perf_counter()
-        result = await self.context.scheduler.step(prepared.image, stream.recurrent)
+        result = await self.context.scheduler.step(
+            prepared.image, stream.state_for(prepared.input_size)
+        )
         stepped_at = time.perf_counter()
         try:
             estimate = stream.observe(item.frame, prepared.fit, result)

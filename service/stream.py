@@ -23,6 +23,14 @@ Definitions (conventions of :mod:`horizon.geometry`):
   the frames it rests on, ``calibrating``/``calibrated``) is reported with each answer. ``reset``
   returns it to its start point (a client-given mount, or level with a wide sd); a resumed stream
   keeps it; a frame that fails anywhere leaves it as it was.
+* **Input shape** (content-shaped models only, :class:`horizon.imaging.InputShape`): a stream has
+  no shape until its first answered frame; that frame runs at its own choice
+  (``InputShape.choose(W, H)``, a stretch filling the input) from a zero state of that shape, and
+  the shape is committed together with the frame's answer (a frame that fails leaves the stream
+  with no shape, as if it never came). Later frames run at the stream's shape: a frame of another
+  size is letterboxed into it (``InputShape.fit_for_frame``), so the recurrent state keeps its
+  shape. ``reset`` forgets the shape; the next frame chooses again. Answers carry ``input_size``.
+  A fixed-shape model's stream never has a shape (:attr:`StreamState.input_shape` stays None).
 * **Pose** comes from the smoothed line and the stream's intrinsics; without intrinsics the default is
   ``Intrinsics.default_for(W, H)``: square pixels, principal point at the image centre, 60 degrees
   horizontal field of view.
@@ -30,6 +38,7 @@ Definitions (conventions of :mod:`horizon.geometry`):
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -53,7 +62,7 @@ from horizon.geometry import (
     up_from_horizon,
 )
 from horizon.smoothing import DEFAULT_SMOOTHING, check_alpha, smoothing_weight
-from service.engine import Engine, RecurrentState, StepResult, UInt8Image
+from service.engine import Engine, RecurrentState, Shape, StepResult, UInt8Image
 from service.settings import DropPolicy
 
 
@@ -78,6 +87,8 @@ class HorizonEstimate:
         intrinsics: the intrinsics used for the pose.
         calibrated: the calibrated line (None when calibration is off).
         mount: the mount estimate after this frame (None when calibration is off).
+        input_size: the model input ``(width, height)`` the frame ran at (content-shaped models
+            only; None for a fixed-shape model).
     """
 
     frame: int
@@ -90,6 +101,7 @@ class HorizonEstimate:
     intrinsics: Intrinsics
     calibrated: Horizon | None = None
     mount: CalibratedPose | None = None
+    input_size: Shape | None = None
 
 
 class StreamState:
@@ -106,6 +118,8 @@ class StreamState:
         mount: a known mount to start the estimator from (None: level, wide sd).
         calibration_defaults: the constants a client's ``enabled: true`` starts from when
             ``calibration`` is None (default: ``calibration``, else :class:`CalibrationParams`).
+        zero_state_at: for a content-shaped model, the zero state at an input shape
+            (:meth:`Engine.zero_state`); None for a fixed-shape model.
     """
 
     def __init__(
@@ -119,6 +133,7 @@ class StreamState:
         calibration: CalibrationParams | None = None,
         mount: MountPrior | None = None,
         calibration_defaults: CalibrationParams | None = None,
+        zero_state_at: Callable[[Shape], RecurrentState] | None = None,
     ) -> None:
         self.stream_id = stream_id
         self.resume_token = resume_token
@@ -137,6 +152,20 @@ class StreamState:
         self.calibration: CalibrationState | None = (
             None if calibration is None else CalibrationState.start(calibration, mount)
         )
+        self._zero_state_at = zero_state_at
+        self.input_shape: Shape | None = None  # committed with the first answered frame
+
+    @property
+    def content_shaped(self) -> bool:
+        """True for a stream of a content-shaped model (its input shape is its own)."""
+        return self._zero_state_at is not None
+
+    def state_for(self, shape: Shape) -> RecurrentState:
+        """The recurrent state to step a frame fitted into ``shape`` with: the stream's own, or
+        zeros at ``shape`` for a content-shaped stream whose shape is not (yet) ``shape``."""
+        if self._zero_state_at is None or shape == self.input_shape:
+            return self.recurrent
+        return self._zero_state_at(shape)
 
     # -- counters ---------------------------------------------------------------------------------
     def next_frame(self) -> int:
@@ -153,8 +182,10 @@ class StreamState:
 
     # -- control ----------------------------------------------------------------------------------
     def reset(self) -> None:
-        """Zero the recurrent state and forget the smoothed line (frame numbers continue)."""
+        """Zero the recurrent state, forget the smoothed line and the input shape (the next frame
+        chooses it again; frame numbers continue)."""
         self.recurrent = tuple(a.copy() for a in self._initial)
+        self.input_shape = None
         self._smoothed = None
         self._smoothed_frames = 0
         if self.calibration is not None:
@@ -207,12 +238,14 @@ class StreamState:
     def observe(self, frame: int, fit: ImageFit, result: StepResult) -> HorizonEstimate:
         """Fold one model step into the stream and return the frame's answer.
 
-        Nothing changes when this raises, so a bad output leaves the stream as it was.
+        Nothing changes when this raises, so a bad output leaves the stream as it was. A
+        content-shaped stream commits its input shape (``fit``'s canvas) here, with the answer.
 
         Args:
             frame: the frame's number.
             fit: how the sent image was fitted to the model input.
-            result: the model's output for the fitted image with :attr:`recurrent` as state.
+            result: the model's output for the fitted image with :meth:`state_for` its shape as
+                state.
 
         Raises:
             GeometryError: the model's output is not finite or gives a vertical line.
@@ -250,6 +283,10 @@ class StreamState:
         self._smoothed_frames += 1
         self.calibration = calibration
         self.frames_processed += 1
+        input_size: Shape | None = None
+        if self.content_shaped:
+            input_size = (int(in_w), int(in_h))
+            self.input_shape = input_size
         return HorizonEstimate(
             frame,
             int(width),
@@ -261,6 +298,7 @@ class StreamState:
             intrinsics,
             calibrated,
             mount,
+            input_size,
         )
 
 
@@ -270,7 +308,7 @@ def process_frame(engine: Engine, stream: StreamState, rgb: UInt8Image) -> Horiz
     This is the whole per-frame path of the service minus the transport: tests and offline tools
     use it to get exactly the numbers a websocket client would get.
     """
-    prepared = engine.prepare(rgb)
+    prepared = engine.prepare(rgb, shape=stream.input_shape)
     frame = stream.next_frame()
-    (result,) = engine.run([prepared.image], [stream.recurrent])
+    (result,) = engine.run([prepared.image], [stream.state_for(prepared.input_size)])
     return stream.observe(frame, prepared.fit, result)

@@ -109,6 +109,7 @@ def _intrinsics(
 @router.post(
     "/v1/horizon",
     response_model=HorizonResponse,
+    response_model_exclude_none=True,  # input_size only for a content-shaped model
     summary="Horizon and pose of one image",
     responses={
         status: {"model": ErrorResponse, "description": text}
@@ -184,8 +185,16 @@ async def _estimate(
     except BadImage as exc:
         context.metrics.errors.labels(code="bad_image").inc()
         raise ApiError(400, "bad_image", str(exc)) from exc
-    stream = StreamState("rest", "", engine.zero_state(), smoothing=1.0, intrinsics=intrinsics)
-    result = await context.scheduler.step(prepared.image, stream.recurrent)
+    # A content-shaped model runs each image at its own shape (a fresh stream with no shape).
+    stream = StreamState(
+        "rest",
+        "",
+        engine.zero_state(),
+        smoothing=1.0,
+        intrinsics=intrinsics,
+        zero_state_at=engine.zero_state if engine.content_shaped else None,
+    )
+    result = await context.scheduler.step(prepared.image, stream.state_for(prepared.input_size))
     try:
         estimate = stream.observe(0, prepared.fit, result)
     except GeometryError as exc:
@@ -195,6 +204,7 @@ async def _estimate(
     context.metrics.latency.labels(transport="rest").observe(latency_s)
     return HorizonResponse(
         image_size=(estimate.width, estimate.height),
+        input_size=estimate.input_size,
         horizon=HorizonModel.of(estimate.raw),
         pose=pose_model(estimate),
         latency_ms=latency_s * 1000.0,
