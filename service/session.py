@@ -177,15 +177,14 @@ class StreamSession:
         engine = self.context.engine
 
         def factory(stream_id: str, token: str) -> StreamState:
-            return StreamState(
+            return StreamState.for_engine(
+                engine,
                 stream_id,
                 token,
-                engine.zero_state(),
                 smoothing=settings.smoothing,
                 drop_policy=settings.drop_policy,
                 calibration=settings.calibration_params() if settings.calibration else None,
                 calibration_defaults=settings.calibration_params(),
-                zero_state_at=engine.zero_state if engine.content_shaped else None,
             )
 
         stream_id = start.stream_id if start else None

@@ -40,6 +40,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -154,6 +155,20 @@ class StreamState:
         )
         self._zero_state_at = zero_state_at
         self.input_shape: Shape | None = None  # committed with the first answered frame
+
+    @classmethod
+    def for_engine(
+        cls, engine: Engine, stream_id: str, resume_token: str, **kwargs: Any
+    ) -> StreamState:
+        """A new stream of ``engine``'s model: its zero state, and for a content-shaped model the
+        zero state at any shape (``kwargs`` as the constructor's)."""
+        return cls(
+            stream_id,
+            resume_token,
+            engine.zero_state(),
+            zero_state_at=engine.zero_state if engine.content_shaped else None,
+            **kwargs,
+        )
 
     @property
     def content_shaped(self) -> bool:
@@ -307,7 +322,16 @@ def process_frame(engine: Engine, stream: StreamState, rgb: UInt8Image) -> Horiz
 
     This is the whole per-frame path of the service minus the transport: tests and offline tools
     use it to get exactly the numbers a websocket client would get.
+
+    Raises:
+        ValueError: a content-shaped ``engine`` with a stream not made for it
+            (:meth:`StreamState.for_engine` makes one).
     """
+    if engine.content_shaped and not stream.content_shaped:
+        raise ValueError(
+            f"{engine.path} is content-shaped: make the stream with StreamState.for_engine(engine, "
+            "...) (or pass zero_state_at=engine.zero_state)"
+        )
     prepared = engine.prepare(rgb, shape=stream.input_shape)
     frame = stream.next_frame()
     (result,) = engine.run([prepared.image], [stream.state_for(prepared.input_size)])

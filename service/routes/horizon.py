@@ -186,14 +186,7 @@ async def _estimate(
         context.metrics.errors.labels(code="bad_image").inc()
         raise ApiError(400, "bad_image", str(exc)) from exc
     # A content-shaped model runs each image at its own shape (a fresh stream with no shape).
-    stream = StreamState(
-        "rest",
-        "",
-        engine.zero_state(),
-        smoothing=1.0,
-        intrinsics=intrinsics,
-        zero_state_at=engine.zero_state if engine.content_shaped else None,
-    )
+    stream = StreamState.for_engine(engine, "rest", "", smoothing=1.0, intrinsics=intrinsics)
     result = await context.scheduler.step(prepared.image, stream.state_for(prepared.input_size))
     try:
         estimate = stream.observe(0, prepared.fit, result)

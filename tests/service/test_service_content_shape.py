@@ -139,7 +139,11 @@ def test_fixed_shape_models_are_unchanged(
 
 def test_the_shape_is_committed_only_with_an_answer(content_model: Path) -> None:
     engine = Engine(content_model)
-    stream = StreamState("s", "t", engine.zero_state(), zero_state_at=engine.zero_state)
+    with pytest.raises(ValueError, match="for_engine"):
+        process_frame(
+            engine, StreamState("s", "t", engine.zero_state()), np.zeros((8, 8, 3), np.uint8)
+        )
+    stream = StreamState.for_engine(engine, "s", "t")
     frames, _ = png_frames(2, *TALL, seed=61)
     prepared = engine.prepare(frames[0])
     assert prepared.input_size == TALL_SHAPE
