@@ -10,6 +10,7 @@ from __future__ import annotations
 import asyncio
 import json
 import threading
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -26,7 +27,7 @@ from websockets.asyncio.client import connect
 from horizon.geometry import GeometryError, Horizon, ImageFit
 from horizon.model_metadata import METADATA_KEY, ModelMetadata
 from service.app import create_app
-from service.batching import InferenceScheduler
+from service.batching import InferenceScheduler, ShapeQueue, _Request
 from service.engine import Engine, StepResult
 from service.framing import fit_pixels
 from service.stream import StreamState, process_frame
@@ -349,3 +350,19 @@ def test_a_frame_decoded_ahead_is_fitted_again_into_the_committed_shape(
     reference = ShapeReference(content_model, TALL_SHAPE)
     assert_line(first["horizon"], reference.step(tall[0]), tol=_tol(TALL))
     assert_line(second["horizon"], reference.step(wide[0], letterbox=True), tol=_tol(WIDE))
+
+
+def test_the_shape_queue_keeps_order_and_stops_at_a_sentinel() -> None:
+    def request(width: int, height: int) -> Any:
+        return _Request(np.zeros((height, width, 3), np.uint8), (), None, None)  # type: ignore[arg-type]
+
+    queue = ShapeQueue()
+    wide, tall, wide_late = request(*WIDE_SHAPE), request(*TALL_SHAPE), request(*WIDE_SHAPE)
+    for item in (wide, tall, None, wide_late):
+        queue.put(item)
+    assert queue.get() is wide
+    now = time.perf_counter()
+    assert queue.get_matching((32, 96, 3), now) is None  # not past the stop sentinel
+    assert queue.get_matching((72, 96, 3), now) is tall
+    assert queue.qsize() == 2 and queue.get() is None and queue.get() is wide_late
+    assert queue.empty()
