@@ -54,8 +54,6 @@ if str(REPO) not in sys.path:
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
-from horizon.imaging import InputShape  # noqa: E402
-from horizon.model_metadata import METADATA_KEY  # noqa: E402
 from service.engine import Engine  # noqa: E402
 from service.process import ServiceProcess  # noqa: E402
 
@@ -116,27 +114,6 @@ def frame_size(encoded: bytes) -> tuple[int, int]:
 
 
 # -- the engine alone --------------------------------------------------------------------------------
-def served_shape(engine: Engine, frame: tuple[int, int]) -> tuple[int, int]:
-    """The input ``(width, height)`` the model runs frames of size ``frame`` at: its content-shape
-    rule's choice for a content-shaped model, else the metadata's fixed input."""
-    text = engine.session.get_modelmeta().custom_metadata_map.get(METADATA_KEY, "{}")
-    rule = InputShape.from_metadata_json(text)
-    meta = engine.metadata
-    return rule.choose(*frame) if rule else (meta.input_width, meta.input_height)
-
-
-def _zero_state(engine: Engine, shape: tuple[int, int]) -> tuple[np.ndarray, ...]:
-    """A stream's zero state at input ``shape`` (the state's spatial dims follow the input)."""
-    meta = engine.metadata
-    if shape == (meta.input_width, meta.input_height):
-        return engine.zero_state()
-    text = engine.session.get_modelmeta().custom_metadata_map[METADATA_KEY]
-    rule = InputShape.from_metadata_json(text)
-    assert rule is not None, "only a content-shaped model runs at another shape"
-    shapes = rule.state_shapes([s.shape for s in meta.states], *shape)
-    return tuple(np.zeros((1, *s), dtype=np.float32) for s in shapes)
-
-
 def engine_best(
     model: Path,
     threads: int,
@@ -152,16 +129,17 @@ def engine_best(
     to hold the server's CPU per answered frame against, and, with ``paced_calls``, batch-1 calls
     100 ms apart as a 10 Hz stream makes them (threads asleep and caches cold in between).
     ``frame`` is the benchmark frames' ``(width, height)``: a content-shaped model is timed at the
-    shape it serves them at (:func:`served_shape`).
+    shape it serves them at (:meth:`Engine.shape_for`), with its state at that shape.
     """
     engine = engine or Engine(model, intra_op_threads=threads)
     meta = engine.metadata
-    shape = served_shape(engine, frame) if frame else (meta.input_width, meta.input_height)
+    # A content-shaped model serves the frames at their own chosen shape (Engine.shape_for).
+    shape = engine.shape_for(*frame) if frame else (meta.input_width, meta.input_height)
     rng = np.random.default_rng(1)
     image = rng.integers(0, 256, (shape[1], shape[0], 3), dtype=np.uint8)
     per_batch: dict[str, dict[str, float]] = {}
     for batch in batches:
-        states = [_zero_state(engine, shape) for _ in range(batch)]
+        states = [engine.zero_state(shape) for _ in range(batch)]
         images = [image] * batch
         engine.run(images, states)  # warm up
         times: list[float] = []
@@ -184,7 +162,7 @@ def engine_best(
             "cpu_ms_per_frame": cpu * 1e3 / (batch * len(times)),
         }
     # A stream at 10 Hz calls the model every 100 ms, not back to back: time that too.
-    states = [_zero_state(engine, shape)]
+    states = [engine.zero_state(shape)]
     paced: list[float] = []
     for _ in range(paced_calls):
         time.sleep(0.1)
