@@ -37,6 +37,9 @@ case $run in
       # r1: the date-free twin at 448x128, 6 epochs at a fine-tuning rate, OXTS motion of 0009
       r1) stage="--preset single_effnet --init-from runs/folds/p_448x128/last.pt --epochs 6 \
         --lr 0.0002 --motion-from $D9";;
+      # r2: r1 at 320x96, from the date-free twin of that size
+      r2) stage="--preset single_effnet --init-from runs/folds/p_320x96/last.pt --epochs 6 \
+        --lr 0.0002 --motion-from $D9";;
       *) echo "unknown recipe $recipe" >&2; exit 2;;
     esac
     stage="$stage --data $data --val $val";;
