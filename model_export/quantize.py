@@ -44,6 +44,7 @@ from model_export.frames import FrameSet
 from model_export.onnx_export import (
     ExportError,
     check_contract,
+    get_input_shape,
     get_metadata,
     session_inputs,
     set_metadata,
@@ -200,6 +201,11 @@ def quantize_int8(
         raise QuantizationError(f"keep_first_convs must be >= 0, got {keep_first_convs}")
     source = onnx.load(os.fspath(fp32_path))
     metadata = get_metadata(source)
+    if get_input_shape(source) is not None:
+        raise QuantizationError(
+            f"{fp32_path} is content-shaped (dynamic height and width); static int8 calibration "
+            "runs at one shape: quantise a fixed-shape export instead"
+        )
     if calibration.frames.shape[1:] != (metadata.input_height, metadata.input_width, 3):
         raise QuantizationError(
             f"calibration frames are {calibration.frames.shape[1:]}, the model takes "

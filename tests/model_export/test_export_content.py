@@ -191,3 +191,11 @@ def test_the_default_preset_exports_content_shaped(tmp_path: Path) -> None:
     frames = {shape: synthetic_frames(3, *shape, seed=2)[0] for shape in ((448, 128), (320, 96))}
     for shape, report in check_parity_shapes(model, path, frames).items():
         assert report.passed, (shape, report.format())
+
+
+def test_static_int8_refuses_a_content_shaped_file(content_onnx: Path, tmp_path: Path) -> None:
+    from model_export.frames import synthetic_set
+    from model_export.quantize import QuantizationError, quantize_int8
+
+    with pytest.raises(QuantizationError, match="content-shaped"):
+        quantize_int8(content_onnx, tmp_path / "int8.onnx", synthetic_set(2, 96, 48))
