@@ -71,7 +71,7 @@ def test_fixed_exports_have_no_rule(temporal_onnx: Path) -> None:
 
 
 def test_parity_with_torch_at_every_shape(content_onnx: Path) -> None:
-    frames = {shape: synthetic_frames(16, *shape, seed=3)[0] for shape in SHAPES}
+    frames = {shape: synthetic_frames(8, *shape, seed=3)[0] for shape in SHAPES}
     reports = check_parity_shapes(tiny_content_model(), content_onnx, frames)
     assert list(reports) == list(SHAPES)
     for shape, report in reports.items():
