@@ -99,6 +99,10 @@ S19T="$S6 --lr 0.0000125 --seed 19 --model-option input_width=512 input_height=2
 MIX20="$K/2011_09_26_drive_0009:0.05 $O/odometry_06_image_0:0.04 \
  rotate:$K/2011_09_26_drive_0009:0.16 rotate:${K}_16x9/2011_09_26_drive_0009:0.07 \
  rotate:$O/odometry_06_image_0:0.16 rotate:${O}_16x9/odometry_06_image_0:0.07"
+# Stage 22 (session 16, issue 31's fast model): stage 11's recipe (peak 2.5e-5, 180 steps, resets
+# 0.05) on the served pick at a 320x96 input (a KITTI frame fills 318x96: content-shaped in effect,
+# 0.27x the 448x224 FLOPs), seed 22: does the served model keep its accuracy at a third the cost?
+S22="$S11 --seed 22 --model-option input_width=320 input_height=96"
 stem="backbone._conv_stem backbone._bn0"
 blocks() { for i in $(seq 0 "$1"); do printf ' backbone._blocks.%d.' "$i"; done; }
 COMMON="--batch-sequences 2 --clip-length 8 --clips-per-epoch 160 \
@@ -110,7 +114,7 @@ run=$1; shift
 case $run in
   default_s10|default_s11) preset=naive_effnet init=$TWIN_S9_PICK;;
   default_s12|default_s13) preset=naive_effnet init=$S11_PICK;;
-  default_s14|default_s15|default_s15b|default_s16|default_s17|default_s19|default_s20) preset=naive_effnet init=$S12_PICK;;
+  default_s14|default_s15|default_s15b|default_s16|default_s17|default_s19|default_s20|default_s22) preset=naive_effnet init=$S12_PICK;;
   default*) preset=tchl_effnet init=runs/stage1/default.pt;;
   twin_s19) preset=single_effnet init=$TWIN_S9_PICK;;
   twin*) preset=single_effnet init=runs/stage1/single.pt;;
@@ -140,6 +144,7 @@ case $run in
   default_s16) stage="--data $MIX5 --val $VAL5 --init-from $init $S16";;
   default_s17) stage="--data $MIX5 --val $VAL5 --init-from $init $S17";;
   default_s19) stage="--data $MIX5 --val $VAL5 --init-from $init $S19";;
+  default_s22) stage="--data $MIX5 --val $VAL5 --init-from $init $S22";;
   default_s20) stage="--data $MIX20 --val $VAL5 --init-from $init $S17";;
   twin_s19) stage="--data $MIX5 --val $VAL5 --init-from $init $S19T";;
   *) echo "unknown run $run" >&2; exit 2;;

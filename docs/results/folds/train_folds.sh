@@ -40,6 +40,12 @@ case $run in
       # r2: r1 at 320x96, from the date-free twin of that size
       r2) stage="--preset single_effnet --init-from runs/folds/p_320x96/last.pt --epochs 6 \
         --lr 0.0002 --motion-from $D9";;
+      # r3 (session 16): from ImageNet directly on the fold mix, 320x96 letterbox, stage 1's
+      # BatchNorm (--bn freeze: new layers use batch statistics; a later flag wins) and a batch of
+      # 8 clips of 2 frames (16 frames of 8 mounts, so batch statistics keep what a clip's frames
+      # share), peak 5e-4, 720 steps
+      r3) stage="--preset single_effnet --epochs 6 --clips-per-epoch 960 --batch-sequences 8 \
+        --clip-length 2 --lr 0.0005 --bn freeze --motion-from $D9 --model-option $(shape 320x96)";;
       *) echo "unknown recipe $recipe" >&2; exit 2;;
     esac
     stage="$stage --data $data --val $val";;
