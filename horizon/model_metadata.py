@@ -1,4 +1,4 @@
-"""The contract between an exported ONNX model and whatever runs it (pure Python, no numpy/torch).
+"""The contract between an exported ONNX model and whatever runs it (the numpy core, no torch).
 
 An exported model is one recurrent *step*:
 
@@ -10,6 +10,12 @@ An exported model is one recurrent *step*:
   normalised form of :mod:`horizon.geometry` (``omega`` = offset ``(y_centre - H/2) / H``, positive
   below the centre; ``theta`` = slope in radians, positive rising to the right).
 
+A *content-shaped* model (``horizon export --content-shaped``) leaves the image's height and width and
+the state's spatial dims symbolic; its JSON then carries ``input_shape``, the rule
+(:class:`horizon.imaging.InputShape`) by which a stream's input size is chosen from its frames, and
+``input_width``/``input_height``/``states`` describe its reference size. A fixed-shape model's JSON has
+no ``input_shape``.
+
 The JSON under ``metadata_props["horizon"]`` describes all of this, so a server needs only the file.
 """
 
@@ -18,6 +24,8 @@ from __future__ import annotations
 import json
 from dataclasses import asdict, dataclass, field
 from typing import Any
+
+from horizon.imaging import INPUT_SHAPE_KEY, InputShape, InputShapeError
 
 METADATA_KEY = "horizon"
 FORMAT_VERSION = 1
@@ -57,7 +65,12 @@ def state_specs(shapes: list[tuple[int, int, int]]) -> list[StateSpec]:
 
 @dataclass(frozen=True)
 class ModelMetadata:
-    """What the ``horizon`` metadata JSON holds (see the module docstring)."""
+    """What the ``horizon`` metadata JSON holds (see the module docstring).
+
+    ``input_shape`` is the shape rule of a content-shaped model and ``None`` for a fixed-shape one;
+    ``input_width``, ``input_height`` and ``states`` are then the rule's reference size and the
+    state there.
+    """
 
     preset: str
     input_width: int
@@ -71,10 +84,39 @@ class ModelMetadata:
     training: dict[str, Any] = field(default_factory=dict)
     metrics: dict[str, Any] = field(default_factory=dict)
     format_version: int = FORMAT_VERSION
+    input_shape: InputShape | None = None
+
+    def __post_init__(self) -> None:
+        rule = self.input_shape
+        if rule is None:
+            return
+        width, height = self.input_width, self.input_height
+        if not rule.accepts(width, height):
+            raise MetadataError(
+                f"{self.preset}: input_shape (stride {rule.stride}, sides "
+                f"{rule.min_side}..{rule.max_side}) does not accept the reference input "
+                f"{width}x{height}"
+            )
+        for spec in self.states:
+            if tuple(spec.shape[1:]) != (height // rule.stride, width // rule.stride):
+                raise MetadataError(
+                    f"{self.preset}: state {spec.input} is {spec.shape} at {width}x{height}, not "
+                    f"at the input_shape stride {rule.stride}"
+                )
+
+    @property
+    def content_shaped(self) -> bool:
+        """True when the input shape is chosen per stream (``input_shape`` is set)."""
+        return self.input_shape is not None
 
     def to_json(self) -> str:
+        """The metadata JSON; ``input_shape`` appears only for a content-shaped model, so a
+        fixed-shape model's JSON is as it was before the field existed."""
         obj = asdict(self)
         obj["states"] = [asdict(s) for s in self.states]
+        del obj[INPUT_SHAPE_KEY]
+        if self.input_shape is not None:
+            obj[INPUT_SHAPE_KEY] = self.input_shape.to_dict()
         obj["outputs"] = OUTPUT_MEANING
         obj["input"] = {
             "name": IMAGE_INPUT,
@@ -88,6 +130,12 @@ class ModelMetadata:
 
     @classmethod
     def from_json(cls, text: str) -> ModelMetadata:
+        """Parse the metadata JSON (the inverse of :meth:`to_json`).
+
+        Raises:
+            MetadataError: for another format version, an unknown fit, a missing or malformed
+                field, or a malformed ``input_shape`` rule.
+        """
         try:
             obj = json.loads(text)
             if int(obj.get("format_version", 0)) != FORMAT_VERSION:
@@ -101,6 +149,10 @@ class ModelMetadata:
             fit = str(obj["fit"])
             if fit not in ("letterbox", "resize"):
                 raise MetadataError(f"unknown fit {fit!r}")
+            try:
+                input_shape = InputShape.from_metadata_json(text)
+            except InputShapeError as exc:
+                raise MetadataError(str(exc)) from exc
             return cls(
                 preset=str(obj["preset"]),
                 input_width=int(obj["input_width"]),
@@ -113,6 +165,7 @@ class ModelMetadata:
                 precision=str(obj.get("precision", "fp32")),
                 training=dict(obj.get("training", {})),
                 metrics=dict(obj.get("metrics", {})),
+                input_shape=input_shape,
             )
         except MetadataError:
             raise

@@ -140,8 +140,8 @@ def build_metadata(
 
 
 def metadata_json(metadata: ModelMetadata, input_shape: InputShape | None = None) -> str:
-    """The ``horizon`` metadata JSON: ``metadata``'s, plus ``input_shape`` for a content-shaped
-    model (a fixed-shape model's JSON is exactly ``metadata.to_json()``)."""
+    """The ``horizon`` metadata JSON: ``metadata``'s, with ``input_shape`` (when given) in place of
+    ``metadata.input_shape`` (a fixed-shape model's JSON is exactly ``metadata.to_json()``)."""
     text = metadata.to_json()
     if input_shape is None:
         return text
@@ -155,12 +155,12 @@ def set_metadata(
 ) -> None:
     """Write ``metadata`` as the file's ``horizon`` metadata_props entry (replacing an old one).
 
-    ``input_shape`` records a content-shaped model's shape rule; when omitted, the rule of the
-    entry being replaced (if any) is kept, so rewriting a content-shaped file's metadata (the int8
-    copy, the model card) keeps it content-shaped.
+    ``input_shape`` records a content-shaped model's shape rule; when omitted, ``metadata``'s own
+    rule is written, or else the rule of the entry being replaced (if any) is kept, so rewriting a
+    content-shaped file's metadata (the int8 copy, the model card) keeps it content-shaped.
     """
     if input_shape is None:
-        input_shape = get_input_shape(proto)
+        input_shape = metadata.input_shape or get_input_shape(proto)
     kept = [p for p in proto.metadata_props if p.key != METADATA_KEY]
     del proto.metadata_props[:]
     proto.metadata_props.extend(kept)

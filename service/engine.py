@@ -116,7 +116,7 @@ class Engine:
         except Exception as exc:  # onnxruntime raises its own untyped errors
             raise ModelError(f"onnxruntime cannot load {self.path}: {exc}") from exc
         self.metadata = self._read_metadata()
-        self.input_shape = self._read_input_shape()
+        self.input_shape: InputShape | None = self.metadata.input_shape
         self.max_batch_size = self._validate()
         with self.path.open("rb") as handle:
             self.sha256 = hashlib.sha256(handle.read()).hexdigest()
@@ -131,13 +131,6 @@ class Engine:
         try:
             return ModelMetadata.from_json(props[METADATA_KEY])
         except MetadataError as exc:
-            raise ModelError(f"{self.path}: {exc}") from exc
-
-    def _read_input_shape(self) -> InputShape | None:
-        props = self.session.get_modelmeta().custom_metadata_map
-        try:
-            return InputShape.from_metadata_json(props[METADATA_KEY])
-        except InputShapeError as exc:
             raise ModelError(f"{self.path}: {exc}") from exc
 
     def _validate(self) -> int | None:
@@ -314,7 +307,8 @@ class Engine:
         """What ``GET /v1/models`` and the ``started`` message say about the model."""
         meta = asdict(self.metadata)
         meta["states"] = [asdict(s) for s in self.metadata.states]
-        if self.input_shape is not None:  # a fixed-shape model's info stays as it was
+        del meta["input_shape"]  # a fixed-shape model's info stays as it was
+        if self.input_shape is not None:
             meta["input_shape"] = self.input_shape.to_dict()
         return {
             "name": self.name,
