@@ -1,7 +1,7 @@
 """Cross-stream micro-batching on vs off, side by side in one run: throughput and step latency.
 
 Usage: .venv/bin/python bench/service.py [--model models/default.onnx] [--streams 1 2 4 8]
-       [--frames 30] [--rounds 3] [--wait-ms 0 2]
+       [--frames 30] [--rounds 3] [--wait-ms 0 2] [--frame-size 1242x375 [1920x1080 ...]]
        .venv/bin/python bench/service.py --e2e .jpg [--frames 50]   (one stream through uvicorn)
 
 K streams run closed-loop through the service's InferenceScheduler (each sends its next frame when
@@ -9,6 +9,12 @@ the previous answer arrives, as a stream must: its next step needs its state). "
 per model call; "on" gathers the frames queued by other streams into one call (batch_wait_ms after
 the first). Rounds alternate off/on so drift on a shared machine hits both. Decoding and fitting are
 left out: they cost the same either way.
+
+Each stream runs at the input shape the service serves its frames at (``--frame-size``, KITTI's
+1242x375 by default; :meth:`Engine.shape_for`) from a zero state of that shape
+(:meth:`Engine.zero_state`): a fixed-shape model's input size whatever the frames, a content-shaped
+model's choice for the frame's aspect. With several ``--frame-size`` the streams take them in turn,
+so a content-shaped model's streams run at several shapes and a micro-batch holds one shape only.
 
 Without ``--model`` (or when models/default.onnx is absent) it builds a torch-free proxy of the
 default's shapes (naive_effnet and tchl_effnet alike: 448x224 input, stride-32 128-channel map,
@@ -124,16 +130,35 @@ def proxy_model(path: Path) -> Path:
     return path
 
 
+Shape = tuple[int, int]
+
+
+def parse_size(text: str) -> Shape:
+    """``"1242x375"`` -> ``(1242, 375)`` (width, height)."""
+    try:
+        width, height = (int(v) for v in text.lower().split("x"))
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"{text!r}: give WIDTHxHEIGHT, e.g. 1242x375") from exc
+    if width < 1 or height < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: sides must be positive")
+    return width, height
+
+
+def served_shapes(engine: Engine, frame_sizes: list[Shape]) -> list[Shape]:
+    """The input ``(width, height)`` each frame size is served at (:meth:`Engine.shape_for`)."""
+    return [engine.shape_for(*size) for size in frame_sizes]
+
+
 async def _closed_loop(
-    scheduler: InferenceScheduler, engine: Engine, streams: int, frames: int
+    scheduler: InferenceScheduler, engine: Engine, streams: int, frames: int, shapes: list[Shape]
 ) -> tuple[float, list[float]]:
     rng = np.random.default_rng(1)
-    meta = engine.metadata
-    image = rng.integers(0, 256, (meta.input_height, meta.input_width, 3), dtype=np.uint8)
     latencies: list[float] = []
 
-    async def one_stream() -> None:
-        state = engine.zero_state()
+    async def one_stream(shape: Shape) -> None:
+        width, height = shape
+        image = rng.integers(0, 256, (height, width, 3), dtype=np.uint8)
+        state = engine.zero_state(shape)
         for _ in range(frames):
             start = time.perf_counter()
             result = await scheduler.step(image, state)
@@ -141,14 +166,21 @@ async def _closed_loop(
             state = result.state
 
     start = time.perf_counter()
-    await asyncio.gather(*(one_stream() for _ in range(streams)))
+    await asyncio.gather(*(one_stream(shapes[i % len(shapes)]) for i in range(streams)))
     elapsed = time.perf_counter() - start
     return streams * frames / elapsed, latencies
 
 
 def measure(
-    engine: Engine, streams: int, frames: int, batching: bool, wait_ms: float
+    engine: Engine,
+    streams: int,
+    frames: int,
+    batching: bool,
+    wait_ms: float,
+    shapes: list[Shape] | None = None,
 ) -> tuple[float, list[float], list[int]]:
+    """Closed-loop throughput (frames/s), step latencies (ms) and micro-batch sizes of ``streams``
+    streams; stream ``i`` runs at ``shapes[i % len(shapes)]`` (default: the model's fixed size)."""
     sizes: list[int] = []
     scheduler = InferenceScheduler(
         engine,
@@ -158,14 +190,17 @@ def measure(
         observer=lambda size, _: sizes.append(size),
     )
     try:
-        fps, latencies = asyncio.run(_closed_loop(scheduler, engine, streams, frames))
+        fps, latencies = asyncio.run(
+            _closed_loop(scheduler, engine, streams, frames, shapes or [engine.fixed_shape])
+        )
     finally:
         scheduler.stop()
     return fps, latencies, sizes
 
 
-def end_to_end(model: Path, frames: int, ext: str) -> None:
-    """One stream through a real uvicorn on loopback: JPEG/PNG 1242x375 in, horizon JSON out."""
+def end_to_end(model: Path, frames: int, ext: str, frame_size: Shape = (1242, 375)) -> None:
+    """One stream through a real uvicorn on loopback: JPEG/PNG frames of ``frame_size`` in,
+    horizon JSON out; the bare model steps run at the shape the service serves them at."""
     import json
     import socket
     import threading
@@ -179,7 +214,7 @@ def end_to_end(model: Path, frames: int, ext: str) -> None:
 
     rng = np.random.default_rng(2)
     small = rng.integers(0, 256, (12, 40, 3), dtype=np.uint8)
-    image = cv2.resize(small, (1242, 375), interpolation=cv2.INTER_LINEAR)
+    image = cv2.resize(small, frame_size, interpolation=cv2.INTER_LINEAR)
     ok, buffer = cv2.imencode(ext, image)
     assert ok
     data = buffer.tobytes()
@@ -195,11 +230,12 @@ def end_to_end(model: Path, frames: int, ext: str) -> None:
     while not server.started:
         time.sleep(0.02)
 
+    shape = engine.shape_for(*frame_size)
     steps_before = []
-    state = engine.zero_state()
+    state = engine.zero_state(shape)
     rgb = cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
     for _ in range(frames):
-        fitted = engine.prepare(rgb)
+        fitted = engine.prepare(rgb, shape=shape)
         start = time.perf_counter()
         (result,) = engine.run([fitted.image], [state])
         steps_before.append((time.perf_counter() - start) * 1e3)
@@ -224,16 +260,17 @@ def end_to_end(model: Path, frames: int, ext: str) -> None:
     finally:
         server.should_exit = True
         thread.join(10)
-    prepared = engine.prepare(cv2.cvtColor(image, cv2.COLOR_BGR2RGB))
+    prepared = engine.prepare(rgb, shape=shape)
     steps = []
-    state = engine.zero_state()
+    state = engine.zero_state(shape)
     for _ in range(frames):
         start = time.perf_counter()
         (result,) = engine.run([prepared.image], [state])
         steps.append((time.perf_counter() - start) * 1e3)
         state = result.state
     print(
-        f"end to end, one stream, 1242x375 {ext[1:]} ({len(data) / 1024:.0f} KiB), {frames} frames: "
+        f"end to end, one stream, {frame_size[0]}x{frame_size[1]} {ext[1:]} "
+        f"({len(data) / 1024:.0f} KiB) served at {shape[0]}x{shape[1]}, {frames} frames: "
         f"round trip p50 {statistics.median(round_trips):.1f} ms "
         f"(server latency_ms p50 {statistics.median(server_side):.1f}); "
         f"bare model step p50 before {statistics.median(steps_before):.1f} ms, "
@@ -250,22 +287,37 @@ def main() -> None:
     parser.add_argument("--wait-ms", type=float, nargs="+", default=[0.0, 2.0])
     parser.add_argument("--threads", type=int, default=0, help="onnxruntime intra-op threads")
     parser.add_argument(
+        "--frame-size",
+        type=parse_size,
+        nargs="+",
+        default=[(1242, 375)],
+        metavar="WxH",
+        help="the streams' frame sizes, taken in turn (default 1242x375); a content-shaped model "
+        "serves each at its own shape; --e2e uses the first",
+    )
+    parser.add_argument(
         "--e2e", choices=[".jpg", ".png"], help="instead: one stream end to end through uvicorn"
     )
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         model = args.model if args.model.is_file() else proxy_model(Path(tmp) / "proxy.onnx")
         if args.e2e:
-            end_to_end(model, args.frames, args.e2e)
+            end_to_end(model, args.frames, args.e2e, args.frame_size[0])
             return
         engine = Engine(model, intra_op_threads=args.threads)
+        shapes = served_shapes(engine, args.frame_size)
+        served = ", ".join(
+            f"{w}x{h} -> {sw}x{sh}"
+            for (w, h), (sw, sh) in zip(args.frame_size, shapes, strict=True)
+        )
+        kind = "content-shaped" if engine.content_shaped else "fixed"
         print(
-            f"model: {model.name} ({engine.metadata.preset}, "
-            f"{engine.metadata.input_width}x{engine.metadata.input_height}), "
+            f"model: {model.name} ({engine.metadata.preset}, {kind}; frames served at {served}), "
             f"intra-op threads {args.threads or 'default'}, {args.rounds} rounds x "
             f"{args.frames} frames per stream"
         )
-        measure(engine, 1, 5, False, 0.0)  # warm up
+        for shape in dict.fromkeys(shapes):  # warm up every shape
+            measure(engine, 1, 5, False, 0.0, [shape])
         modes = [("off", False, 0.0)] + [(f"on, wait {w:g} ms", True, w) for w in args.wait_ms]
         print("| streams | micro-batching | frames/s | step p50 ms | step p95 ms | mean batch |")
         print("|---|---|---|---|---|---|")
@@ -275,7 +327,9 @@ def main() -> None:
             }
             for _ in range(args.rounds):
                 for name, batching, wait in modes:
-                    fps, latencies, sizes = measure(engine, streams, args.frames, batching, wait)
+                    fps, latencies, sizes = measure(
+                        engine, streams, args.frames, batching, wait, shapes
+                    )
                     results[name][0].append(fps)
                     results[name][1].extend(latencies)
                     results[name][2].extend(sizes)
