@@ -5,7 +5,9 @@ Each sequence runs through a fresh :class:`service.stream.StreamState` (the serv
 websocket stream would (:func:`service.stream.process_frame`; PNG frames decode losslessly), and the
 raw, smoothed and calibrated lines are scored against the labels: AUC, A_TV, mean border bias, and
 the frames until the mount's sd is under 0.5 degrees. ``--intrinsics labels`` sends each sequence's
-own K (a client that knows its camera); the default is the service's default intrinsics.
+own K (a client that knows its camera); the default is the service's default intrinsics. A
+content-shaped model works too: each sequence's stream chooses its input shape at its first frame,
+as the service's does (:meth:`service.stream.StreamState.for_engine`), and the row says which.
 
 Usage: python docs/results/calibration/service_check.py DATASET... [--model models/default.onnx]
     [--intrinsics default|labels]
@@ -40,9 +42,10 @@ def score(dataset: Path, engine: Engine, own_intrinsics: bool) -> dict[str, obje
     errors: dict[str, list[list[float]]] = {"raw": [], "smoothed": [], "calibrated": []}
     bias: dict[str, list[float]] = {name: [] for name in errors}
     settle: list[int | None] = []
+    input_sizes: list[tuple[int, int]] = []  # content-shaped models: each sequence's input shape
     for folder in sequences(dataset):
         labels = read_labels(folder)
-        stream = StreamState(folder.name, "", engine.zero_state(), calibration=CalibrationParams())
+        stream = StreamState.for_engine(engine, folder.name, "", calibration=CalibrationParams())
         if own_intrinsics:
             stream.configure(intrinsics=labels[0].intrinsics)
         per: dict[str, list[float]] = {name: [] for name in errors}
@@ -70,6 +73,8 @@ def score(dataset: Path, engine: Engine, own_intrinsics: bool) -> dict[str, obje
         for name in errors:
             errors[name].append(per[name])
         settle.append(settled)
+        if stream.input_shape is not None:
+            input_sizes.append(stream.input_shape)
     return {
         name: {
             "auc": 100 * horizon_auc([e for s in seqs for e in s]),
@@ -77,7 +82,7 @@ def score(dataset: Path, engine: Engine, own_intrinsics: bool) -> dict[str, obje
             "bias_px": float(np.mean(bias[name])),
         }
         for name, seqs in errors.items()
-    } | {"settle_frames": settle}
+    } | {"settle_frames": settle, "input_sizes": input_sizes}
 
 
 def main() -> None:
@@ -95,7 +100,9 @@ def main() -> None:
         )
         settled = [f for f in row["settle_frames"] if f is not None]  # type: ignore[attr-defined]
         span = f"{min(settled)}-{max(settled)}" if settled else "never"
-        print(f"{dataset.name:24s} AUC/A_TV/bias px: {cells}  settle {span}", flush=True)
+        sizes = sorted(set(row["input_sizes"]))  # type: ignore[call-overload]
+        served = f"  input {' '.join(f'{w}x{h}' for w, h in sizes)}" if sizes else ""
+        print(f"{dataset.name:24s} AUC/A_TV/bias px: {cells}  settle {span}{served}", flush=True)
 
 
 if __name__ == "__main__":
