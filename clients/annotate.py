@@ -1,8 +1,12 @@
 """Draw the service's answers on frames and write them as an H.264 MP4 that browsers play.
 
-The raw estimate is a thin line, the smoothed one a thick line, the ground truth (when known) a
-dashed white line, the lane lines' vanishing point (when measured, :mod:`clients.lanes`) a magenta
-ring; a readout gives roll, pitch and latency. Lines are drawn in the image coordinates
+The raw estimate is a thin line, the smoothed one a thick line, the calibrated one (when the stream
+has calibration on) a wider dashed pink line under the smoothed one, so that where the two agree its
+dashes edge it (as the live page draws them, in its colours), the ground truth (when known) a thin
+dashed white line, the lane lines' vanishing point (when measured, :mod:`clients.lanes`) a cyan
+ring; a readout gives roll, pitch, the learnt mount and latency, and a legend at the bottom-left
+names the lines drawn (``raw``, ``smoothed``, ``calibrated``, ``truth``, as
+:mod:`clients.plot` labels them). Lines are drawn in the image coordinates
 of :mod:`horizon.geometry` (OpenCV's pixel centres are at integer + 0.5 there, hence the sub-pixel
 shift). Video is written with PyAV's libx264 in ``yuv420p`` (OpenCV's ``mp4v`` does not play in
 Chromium); odd frame sizes are padded by one replicated row or column, since H.264 in 4:2:0 needs
@@ -12,6 +16,7 @@ even sizes.
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
 from typing import Any
@@ -20,16 +25,29 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from clients.evaluation import calibrated
 from clients.results import FrameResult
 from horizon.geometry import Horizon
 
 UInt8Image = npt.NDArray[np.uint8]
 
-RAW_COLOUR = (0, 215, 255)  # BGR amber
-SMOOTHED_COLOUR = (80, 255, 0)  # BGR green
-TRUTH_COLOUR = (255, 255, 255)
-LANE_POINT_COLOUR = (255, 0, 255)  # BGR magenta
+Colour = tuple[int, int, int]
+
+RAW_COLOUR: Colour = (0, 215, 255)  # BGR amber
+SMOOTHED_COLOUR: Colour = (80, 255, 0)  # BGR green
+CALIBRATED_COLOUR: Colour = (210, 77, 255)  # BGR #ff4dd2, the live page's calibrated pink
+TRUTH_COLOUR: Colour = (255, 255, 255)
+LANE_POINT_COLOUR: Colour = (255, 255, 0)  # BGR cyan, apart from the calibrated pink
 _SHIFT = 4  # fixed-point bits for sub-pixel line drawing
+
+
+@dataclass(frozen=True)
+class LegendEntry:
+    """One line of the legend: its name, colour and whether it is dashed."""
+
+    name: str
+    colour: Colour
+    dashed: bool = False
 
 
 def _scale(image: UInt8Image) -> float:
@@ -101,6 +119,45 @@ def draw_readout(image: UInt8Image, lines: list[str]) -> None:
         )
 
 
+def draw_legend(image: UInt8Image, entries: list[LegendEntry]) -> None:
+    """A swatch (solid or dashed) and a name per entry in a dark box at the bottom-left, in place."""
+    if not entries:
+        return
+    s = _scale(image)
+    scale = 0.4 * s
+    thickness = max(1, int(round(s)))
+    pad = max(2, int(round(5 * s)))
+    swatch = max(12, int(round(30 * s)))
+    sizes = [
+        cv2.getTextSize(e.name, cv2.FONT_HERSHEY_SIMPLEX, scale, thickness)[0] for e in entries
+    ]
+    line_height = max(h for _, h in sizes) + pad
+    height, width = image.shape[:2]
+    box_w = min(width, swatch + max(w for w, _ in sizes) + 3 * pad)
+    top = max(0, height - line_height * len(entries) - pad)
+    image[top:, :box_w] = (image[top:, :box_w] * 0.35).astype(np.uint8)
+    dash = max(3, swatch // 5)
+    for index, entry in enumerate(entries):
+        baseline = top + line_height * (index + 1)
+        y = baseline - (line_height - pad) // 2
+        rows = slice(max(0, y - thickness), y + thickness)
+        step = 2 * dash if entry.dashed else swatch
+        for x in range(pad, pad + swatch, step):
+            image[rows, x : min(pad + swatch, x + (dash if entry.dashed else swatch))] = (
+                entry.colour
+            )
+        cv2.putText(
+            image,
+            entry.name,
+            (2 * pad + swatch, baseline),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            scale,
+            (255, 255, 255),
+            thickness,
+            cv2.LINE_AA,
+        )
+
+
 def draw_point(image: UInt8Image, x: float, y: float, colour: tuple[int, int, int]) -> None:
     """A ring around the point ``(x, y)`` (image coordinates), in place; off-image points are skipped."""
     height, width = image.shape[:2]
@@ -119,9 +176,14 @@ def annotate(
     truth: Horizon | None = None,
     lane_point: tuple[float, float] | None = None,
 ) -> UInt8Image:
-    """A copy of the BGR ``image`` with the result (and the truth, the lane point) drawn on it."""
+    """A copy of the BGR ``image`` with the result (and the truth, the lane point) drawn on it.
+
+    The calibrated line is drawn when the answer carries one (the stream has calibration on), the
+    mount in the readout when it carries ``mount``; the legend names the lines drawn.
+    """
     out = np.array(image, dtype=np.uint8, copy=True)
     s = _scale(out)
+    legend: list[LegendEntry] = []
     if truth is not None:
         draw_line(out, truth, TRUTH_COLOUR, max(1, int(round(s))), dashed=True)
     if lane_point is not None:
@@ -129,16 +191,34 @@ def annotate(
     if result is None or not result.ok:
         status = "no result" if result is None else result.status
         draw_readout(out, [f"frame {'' if result is None else result.source_frame}: {status}"])
+        if truth is not None:
+            draw_legend(out, [LegendEntry("truth", TRUTH_COLOUR, dashed=True)])
         return out
+    calibrated_line = calibrated(result)
+    if calibrated_line is not None:
+        # Under the smoothed line and wider, as on the live page: where they agree, dashes edge it.
+        draw_line(out, calibrated_line, CALIBRATED_COLOUR, max(5, int(round(7 * s))), dashed=True)
     draw_line(out, result.smoothed, SMOOTHED_COLOUR, max(3, int(round(4 * s))))
     draw_line(out, result.raw, RAW_COLOUR, max(1, int(round(s))))
+    legend += [LegendEntry("raw", RAW_COLOUR), LegendEntry("smoothed", SMOOTHED_COLOUR)]
+    if calibrated_line is not None:
+        legend.append(LegendEntry("calibrated", CALIBRATED_COLOUR, dashed=True))
+    if truth is not None:
+        legend.append(LegendEntry("truth", TRUTH_COLOUR, dashed=True))
     latency = result.rtt_ms if result.rtt_ms is not None else result.server_latency_ms
     lines = [
         f"roll {result.roll_deg:+.2f} deg  pitch {result.pitch_deg:+.2f} deg",
         f"frame {result.message.get('frame', result.seq)}"
         + ("" if latency is None else f"  latency {latency:.0f} ms"),
     ]
+    mount = result.message.get("mount")
+    if mount:
+        lines.append(
+            f"mount {mount['status']}: roll {mount['roll_deg']:+.2f} "
+            f"pitch {mount['pitch_deg']:+.2f} deg"
+        )
     draw_readout(out, lines)
+    draw_legend(out, legend)
     return out
 
 

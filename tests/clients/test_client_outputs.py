@@ -11,7 +11,16 @@ import av
 import numpy as np
 import pytest
 
-from clients.annotate import SMOOTHED_COLOUR, VideoWriter, annotate, draw_line
+from clients.annotate import (
+    CALIBRATED_COLOUR,
+    SMOOTHED_COLOUR,
+    TRUTH_COLOUR,
+    LegendEntry,
+    VideoWriter,
+    annotate,
+    draw_legend,
+    draw_line,
+)
 from clients.evaluation import baseline_scores, evaluate, steadiness
 from clients.results import FrameResult, StreamSummary, read_results, write_results
 from clients.sources import Frame, SourceError, VideoFileSource, latest_only, open_source
@@ -69,6 +78,53 @@ def test_annotate_does_not_touch_the_input_and_handles_drops() -> None:
     assert (image == 30).all() and (out != 30).any()
     dropped = annotate(image, FrameResult(1, 1, "dropped"))
     assert dropped.shape == image.shape
+
+
+def _calibrated_result(calibrated: Horizon | None) -> FrameResult:
+    result = _result(0, Horizon(320, 180, 50.0, 50.0))
+    if calibrated is not None:
+        result.message["calibrated"] = _line_message(calibrated)
+        result.message["mount"] = {
+            "roll_deg": 0.25, "pitch_deg": -1.5, "roll_sd_deg": 0.8, "pitch_sd_deg": 0.9,
+            "frames": 12, "status": "calibrating",
+        }  # fmt: skip
+    return result
+
+
+def test_annotate_draws_the_calibrated_line_dashed_in_its_colour() -> None:
+    image = np.full((180, 320, 3), 30, dtype=np.uint8)
+    # Smoothed and raw at y = 50, calibrated at y = 120 (level), so they never overlap.
+    drawn = annotate(image, _calibrated_result(Horizon(320, 180, 120.0, 120.0)))
+    plain = annotate(image, _calibrated_result(None))
+    # Right of the legend: dashes 8 px long with gaps of 8 (max(8, 320 / 40)) from x = 0.
+    dashes, gaps = range(196, 320, 16), range(204, 320, 16)
+    for x in dashes:
+        assert tuple(drawn[119, x]) == tuple(drawn[120, x]) == CALIBRATED_COLOUR, x
+    for x in gaps:  # the dashes' round caps reach in, faintly, from both sides
+        assert (drawn[116:124, x, 2] < 128).all() and (drawn[116:124, x] == 30).any(), x
+    assert (plain[100:140, 120:] == 30).all()  # no calibrated line, nothing drawn there
+    # The smoothed line is where it was either way.
+    assert (drawn[40:60, 120:] == plain[40:60, 120:]).all()
+    assert SMOOTHED_COLOUR in {tuple(int(v) for v in pixel) for pixel in drawn[45:55, 250]}
+
+
+def test_the_legend_names_the_calibrated_line_only_when_drawn() -> None:
+    image = np.full((180, 320, 3), 30, dtype=np.uint8)
+    drawn = annotate(image, _calibrated_result(Horizon(320, 180, 120.0, 120.0)))
+    plain = annotate(image, _calibrated_result(None))
+
+    def pink(part: np.ndarray) -> int:
+        return int(np.all(part == CALIBRATED_COLOUR, axis=-1).sum())
+
+    assert pink(drawn[130:, :100]) > 0 and pink(plain) == 0
+    # A dashed entry's swatch has gaps between its first and last lit pixel; a solid one none.
+    for dashed in (True, False):
+        legend = np.zeros((90, 160, 3), dtype=np.uint8)
+        draw_legend(legend, [LegendEntry("truth", TRUTH_COLOUR, dashed=dashed)])
+        swatch = np.all(legend[:, :14] == TRUTH_COLOUR, axis=-1)  # the text starts at x = 16
+        row = swatch[int(np.argmax(swatch.sum(axis=1)))]
+        lit = np.flatnonzero(row)
+        assert len(lit) >= 6 and row[lit[0] : lit[-1] + 1].all() == (not dashed)
 
 
 def test_video_writer_pads_odd_sizes_to_even(tmp_path: Path) -> None:
