@@ -37,6 +37,10 @@ class ModelConfig:
             temporal part (0 = none). The EfficientNet presets use 128 on the 320-channel
             stride-32 map, so the ConvLSTMs stay cheap.
         head_hidden: width of the FC -> ReLU -> FC(2) head.
+        qat: quantisation-aware trunk (:mod:`horizon.models.quantized`): the backbone and the
+            reduction with BatchNorm folded and fake int8 (``horizon train --qat``); EfficientNet
+            trunks with a reduction only. Written into :meth:`to_dict` only when set, so the
+            configs of float models read as before.
     """
 
     name: str
@@ -53,6 +57,7 @@ class ModelConfig:
     tcn_widths: tuple[int, ...] = field(default=(1, 3, 3, 5))
     reduce_channels: int = 0
     head_hidden: int = 256
+    qat: bool = False
 
     def __post_init__(self) -> None:
         if self.backbone not in BACKBONES:
@@ -80,6 +85,12 @@ class ModelConfig:
         if self.reduce_channels < 0:
             raise ModelError(
                 f"{self.name}: reduce_channels must be >= 0, got {self.reduce_channels}"
+            )
+        if self.qat and (self.backbone != "effnet_lite0" or not self.reduce_channels):
+            raise ModelError(
+                f"{self.name}: qat (quantisation-aware training) covers the EfficientNet-Lite0 "
+                f"trunk and its 1x1 reduction only; got backbone {self.backbone!r} with "
+                f"reduce_channels={self.reduce_channels}"
             )
         widths = tuple(int(w) for w in self.tcn_widths)
         object.__setattr__(self, "tcn_widths", widths)
@@ -113,6 +124,8 @@ class ModelConfig:
         """Plain JSON-able dict (tuples become lists)."""
         d = dataclasses.asdict(self)
         d["tcn_widths"] = list(self.tcn_widths)
+        if not self.qat:
+            del d["qat"]
         return d
 
     @classmethod

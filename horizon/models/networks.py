@@ -15,7 +15,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from horizon.models import efficientnet, resnet
+from horizon.models import efficientnet, quantized, resnet
 from horizon.models.config import ModelConfig
 from horizon.models.convlstm import ConvLSTMStack
 from horizon.models.errors import ModelError
@@ -41,12 +41,14 @@ class HorizonNet(nn.Module):
     def __init__(self, config: ModelConfig) -> None:
         super().__init__()
         self.config = config
-        backbone: resnet.ResNet18 | efficientnet.EfficientNetLite0
+        backbone: (
+            resnet.ResNet18 | efficientnet.EfficientNetLite0 | quantized.QuantEfficientNetLite0
+        )
         if config.backbone == "resnet18":
             backbone = resnet.ResNet18(include_layer4=config.kind != "tcn")
         else:
             backbone = efficientnet.EfficientNetLite0(include_head=False)
-        self.backbone = backbone
+        self.backbone: nn.Module = backbone
         channels = backbone.out_channels
         self.reduce: nn.Module = nn.Identity()
         if config.reduce_channels:
@@ -80,6 +82,28 @@ class HorizonNet(nn.Module):
         assert isinstance(last, nn.Linear)
         nn.init.normal_(last.weight, std=1e-3)  # start near the image-centre, level horizon
         nn.init.zeros_(last.bias)
+        if config.qat:
+            self.config = config.replace(qat=False)
+            self.quantize_trunk()
+
+    def quantize_trunk(self) -> None:
+        """Make the trunk quantisation-aware in place (:mod:`horizon.models.quantized`): fold each
+        BatchNorm of the backbone and the reduction into its conv (with the current running
+        statistics) and add fake int8; ``config.qat`` becomes true. The recurrent part and the head
+        stay float. The activation ranges still need calibrating (``quantized.observing``, then
+        ``quantized.freeze``).
+
+        Raises:
+            ModelError: when the trunk is already quantisation-aware or not an EfficientNet one
+                with a reduction.
+        """
+        if self.config.qat:
+            raise ModelError(f"{self.config.name}: the trunk is already quantisation-aware")
+        config = self.config.replace(qat=True)  # validates the combination
+        assert isinstance(self.backbone, efficientnet.EfficientNetLite0)
+        self.backbone = quantized.QuantEfficientNetLite0(self.backbone)
+        self.reduce = quantized.quantize_reduction(self.reduce)
+        self.config = config
 
     # -- state -------------------------------------------------------------------------------------
     def state_shapes(self, height: int, width: int) -> list[tuple[int, int, int]]:
@@ -193,6 +217,11 @@ def build_model(config: ModelConfig, load_weights: bool = True) -> HorizonNet:
     Raises:
         ModelError: when the pretrained weights are missing or do not fit.
     """
+    if config.qat and load_weights and config.init != "random":
+        # Pretrained weights fit the float trunk: load them there, then fold and quantise.
+        model = build_model(config.replace(qat=False), load_weights=True)
+        model.quantize_trunk()
+        return model
     model = HorizonNet(config)
     if not load_weights or config.init == "random":
         return model
