@@ -1,6 +1,7 @@
 #!/bin/bash
 # Scores issue 30's fold runs and the references on each fold's held-out date, as recorded and
-# re-mounted (protocol: docs/results/folds/README.md), then writes docs/results/folds/summary.md.
+# re-mounted (protocol: docs/results/folds/README.md), then writes docs/results/folds/summary_RECIPE.md
+# (the first recipe's name) and its tables under docs/results/folds/eval_RECIPE/.
 # Usage: docs/results/folds/evaluate_folds.sh RECIPE [RECIPE...]   e.g. r1 r2
 # Each fold run's last checkpoint (a fixed budget: no epoch is picked) is the model; the served
 # default, the served twin and the other recipes are rows beside it; the training mean comes from
@@ -9,7 +10,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
 F=data_cache/folds
-OUT=docs/results/folds/eval
+OUT=docs/results/folds/eval_$1
 CACHE=runs/folds/eval/predictions
 first=$1
 for fold in a b; do
@@ -28,5 +29,5 @@ for fold in a b; do
     cp "$run/metrics.json" "$run/table.md" "$OUT/$fold/$set/"
   done
 done
-.venv/bin/python docs/results/folds/folds_summary.py "$OUT" > docs/results/folds/summary.md
-cat docs/results/folds/summary.md
+.venv/bin/python docs/results/folds/folds_summary.py "$OUT" > "docs/results/folds/summary_$first.md"
+cat "docs/results/folds/summary_$first.md"

@@ -1,6 +1,6 @@
 """Issue 30's fold tables from ``horizon evaluate`` outputs (protocol: ``README.md`` here).
 
-    python docs/results/folds/folds_summary.py docs/results/folds/eval > summary.md
+    python docs/results/folds/folds_summary.py docs/results/folds/eval_r2 > summary_r2.md
 
 Reads ``EVAL/{a,b}/{set}/metrics.json``. A row's fold score is its worst AUC over the fold's sets;
 a recipe's score is its worse fold; the best recipe score wins (ties within 0.5 points are the
