@@ -18,6 +18,14 @@ stride) and records the shape rule (:class:`horizon.imaging.InputShape`) in its 
 
 ``--verify`` then checks parity at the reference shape and at every shape of ``--verify-shapes``
 (default: the shapes the rule gives KITTI, 16:9 and 4:3 frames).
+
+A quantisation-aware checkpoint (``horizon train --qat``) exports as a QDQ int8 graph whose whole
+trunk onnxruntime runs as ``QLinearConv`` (:mod:`model_export.qat`); ``--verify`` checks it against
+the torch fake-quant model and counts the int8 kernels, ``--qat-compare FP32.onnx`` measures its
+lines (AUC on ``--eval-frames``) and speed against an fp32 file::
+
+    horizon export --checkpoint runs/qat/default_qat/ema.pt --out runs/qat/default_qat.onnx \
+        --verify --qat-compare models/default.onnx --eval-frames data_cache/kitti/paper:400
 """
 
 from __future__ import annotations
@@ -41,6 +49,7 @@ from model_export.onnx_export import (
     export_step_onnx,
     get_metadata,
     metadata_json,
+    read_raw_metadata,
     set_metadata,
 )
 from model_export.parity import FP32_TOLERANCE, MIN_STEPS, check_parity, check_parity_shapes
@@ -180,6 +189,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="WxH,WxH,... shapes to check parity at (default: the rule's shapes for "
         + ", ".join(COMMON_FRAME_SIZES)
         + ")",
+    )
+    parser.add_argument(
+        "--qat-compare",
+        type=Path,
+        metavar="FP32_ONNX",
+        help="QAT checkpoints: compare the int8 file with this fp32 export on --eval-frames "
+        "(AUC, L_e between the lines) and time both at batch 1 and 8",
     )
     parser.add_argument("--triton-repo", type=Path, help="also write a Triton model repository")
     parser.add_argument(
@@ -413,6 +429,124 @@ def _verify_content(
     return all(r.passed for r in reports.values()), document
 
 
+def _refuse_with_qat(args: argparse.Namespace) -> None:
+    """The options a QAT checkpoint's export does not take, each with what to do instead.
+
+    Raises:
+        ExportError: naming the first such option.
+    """
+    if args.int8:
+        raise ExportError(
+            "--int8 quantises an fp32 export after training; a QAT checkpoint exports as int8 "
+            "itself (QDQ): drop --int8"
+        )
+    if args.content_shaped:
+        raise ExportError(
+            "--content-shaped with a QAT checkpoint is not supported yet: export it at its "
+            "fixed input size"
+        )
+    if args.triton_repo:
+        raise ExportError(
+            "--triton-repo with a QAT checkpoint is not supported yet: write the repository "
+            "from an fp32 export"
+        )
+
+
+def _qat_compare(args: argparse.Namespace, model: Any, path: Path, report: dict[str, Any]) -> None:
+    """``--qat-compare``: lines and AUC of the int8 file against an fp32 file, then speed."""
+    from model_export.quantize import compare_precision
+    from model_export.speed import OnnxStepper, interleaved_ms_per_frame
+
+    config = model.config
+    size = (int(config.input_width), int(config.input_height), str(config.fit))
+    evaluation = parse_frame_spec(args.eval_frames or args.calibration, *size, seed=1000)
+    comparison = compare_precision(args.qat_compare, path, evaluation)
+    print(f"int8 (QAT) vs {args.qat_compare} {_describe(comparison)}")
+    speed: dict[str, dict[str, float]] = {}
+    for batch in (1, 8):
+        steppers = [
+            OnnxStepper(args.qat_compare, batch, args.threads or None),
+            OnnxStepper(path, batch, args.threads or None),
+        ]
+        fp32_ms, int8_ms = interleaved_ms_per_frame(steppers)
+        speed[f"batch{batch}"] = {
+            "fp32_ms": fp32_ms,
+            "int8_ms": int8_ms,
+            "speedup": fp32_ms / int8_ms,
+        }
+        print(
+            f"  batch {batch}: fp32 {fp32_ms:.1f} ms/frame, int8 {int8_ms:.1f} (x{fp32_ms / int8_ms:.2f})"
+        )
+    qualifies = comparison.qualifies(INT8_MAX_AUC_CHANGE, INT8_MAX_MEAN_LE)
+    print(
+        f"int8 (QAT) {'qualifies' if qualifies else 'does NOT qualify'} (AUC within "
+        f"{INT8_MAX_AUC_CHANGE} points of fp32, mean L_e vs fp32 <= {INT8_MAX_MEAN_LE})"
+    )
+    report["qat_vs_fp32"] = {
+        "fp32": str(args.qat_compare),
+        "comparison": comparison.to_dict(),
+        "speed": speed,
+        "qualifies": qualifies,
+    }
+    proto = onnx.load(str(path))
+    meta = get_metadata(proto)
+    metrics = dict(meta.metrics)
+    metrics["int8_vs_fp32"] = {"comparison": comparison.to_dict(), "speed": speed}
+    set_metadata(proto, dataclasses.replace(meta, metrics=metrics))
+    onnx.save_model(proto, str(path))
+
+
+def _run_qat(args: argparse.Namespace, model: Any, metadata: Any) -> int:
+    """Export a QAT checkpoint as QDQ int8, verify it and compare it; returns the exit status."""
+    from model_export.qat import check_qat_parity, export_qat_step, int8_kernels
+
+    path = export_qat_step(model, args.out, metadata, opset=args.opset)
+    kernels = int8_kernels(path)
+    print(
+        f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB): {metadata.preset} QAT int8 (QDQ), "
+        f"{metadata.input_width}x{metadata.input_height} {metadata.fit}, {len(metadata.states)} "
+        f"state tensors, opset {args.opset}; onnxruntime runs {kernels.qlinear_convs} convs as "
+        f"int8 (QLinearConv), {kernels.float_convs} fp32 ({len(kernels.float_trunk_convs)} of "
+        "them in the trunk)"
+    )
+    report: dict[str, Any] = {
+        "onnx": str(path),
+        "metadata": json.loads(read_raw_metadata(path)),
+        "int8_kernels": kernels.to_dict(),
+    }
+    status = 0
+    if kernels.float_trunk_convs:
+        print(
+            f"{len(kernels.float_trunk_convs)} trunk convs stay fp32 in onnxruntime: "
+            f"{', '.join(kernels.float_trunk_convs[:3])}",
+            file=sys.stderr,
+        )
+        status = 1
+    if args.verify:
+        config = model.config
+        size = (int(config.input_width), int(config.input_height), str(config.fit))
+        frames = (
+            parse_frame_spec(args.verify_frames, *size)
+            if args.verify_frames
+            else default_frames(args.verify_steps, *size)
+        )
+        parity = check_qat_parity(
+            model, path, frames.frames[: max(args.verify_steps, 1)], threads=args.threads or None
+        )
+        print(f"frames: {', '.join(frames.sources)}")
+        print(parity.format())
+        report["parity"] = {**parity.to_dict(), "frames": frames.sources}
+        if not parity.passed:
+            print("parity with the torch fake-quant model FAILED", file=sys.stderr)
+            status = 1
+    if args.qat_compare:
+        _qat_compare(args, model, path, report)
+    report_path = args.report or path.with_name(f"{path.stem}.export.json")
+    report_path.write_text(json.dumps(report, indent=2, default=str) + "\n")
+    print(f"report: {report_path}")
+    return status
+
+
 def run(args: argparse.Namespace) -> int:
     """The verb's work; returns the exit status."""
     import torch
@@ -427,6 +561,14 @@ def run(args: argparse.Namespace) -> int:
     model, training = _load_model(args)
     training["exporter"] = {"exporter": EXPORTER, "opset": args.opset, "torch": torch.__version__}
     metadata = build_metadata(model, training=training, metrics=metrics_summary(args.metrics_json))
+    if getattr(model.config, "qat", False):
+        _refuse_with_qat(args)
+        return _run_qat(args, model, metadata)
+    if args.qat_compare:
+        raise ExportError(
+            "--qat-compare compares a QAT checkpoint's int8 export; this checkpoint is not "
+            "quantisation-aware (horizon train --qat makes one)"
+        )
     input_shape = input_shape_of(args, model)
     shapes = verify_shapes(args, input_shape) if args.verify and input_shape else []
     path = export_step_onnx(

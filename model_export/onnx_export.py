@@ -305,6 +305,7 @@ def export_step_onnx(
     metadata: ModelMetadata | None = None,
     opset: int = DEFAULT_OPSET,
     input_shape: InputShape | None = None,
+    translations: dict[Any, Any] | None = None,
 ) -> Path:
     """Export one step of ``model`` to ``path`` and check the result.
 
@@ -315,6 +316,8 @@ def export_step_onnx(
         opset: ONNX opset (>= 18: the exporter's down-conversion to 17 breaks ``Split``).
         input_shape: export content-shaped with this shape rule (see the module docstring);
             ``None`` fixes the input at the model's size.
+        translations: ONNX translations of custom torch operators (the exporter's
+            ``custom_translation_table``; :mod:`model_export.qat` passes its quantisation ops).
 
     Returns:
         The path written.
@@ -374,6 +377,7 @@ def export_step_onnx(
                 input_names=input_names,
                 output_names=output_names,
                 dynamic_shapes=shapes,
+                custom_translation_table=translations,
             )
     except Exception as exc:  # the exporter raises many unrelated types
         raise ExportError(
