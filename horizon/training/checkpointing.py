@@ -42,6 +42,8 @@ RESUME_KEYS = (
     "state_reset",
     "temporal_weight",
     "temporal_prefix",
+    "qat",
+    "qat_calibration_steps",
 )
 # Of those, these may be switched on at a resume of a run saved without them (then stay fixed).
 ADDABLE_KEYS = ("ema",)

@@ -162,6 +162,21 @@ def build_parser() -> argparse.ArgumentParser:
         "PREFIX (e.g. lstm.: the state learns to steady the line, the trunk and head train on the "
         "per-frame loss alone); default: every trainable parameter",
     )
+    parser.add_argument(
+        "--qat",
+        action="store_true",
+        help="quantisation-aware training: fold the trunk's BatchNorms into its convs and train it "
+        "in fake int8 (int8 weights per channel, uint8 activations), so 'horizon export' writes a "
+        "fully int8 trunk (horizon.models.quantized); EfficientNet presets only",
+    )
+    parser.add_argument(
+        "--qat-calibration-steps",
+        type=int,
+        default=32,
+        metavar="N",
+        help="--qat: batches of training clips whose activation ranges calibrate the quantisers "
+        "before the first step (forward only; the ranges are then frozen)",
+    )
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     return parser
 

@@ -22,7 +22,8 @@ from torch.utils.data import DataLoader
 
 from horizon.baselines import TrainingMean
 from horizon.losses import AdaptiveLoss, error_change
-from horizon.models import create_model, load_checkpoint, save_checkpoint
+from horizon.models import create_model, load_checkpoint, quantized, save_checkpoint
+from horizon.models.errors import ModelError
 from horizon.training.budget import epochs_that_fit, stop_reason
 from horizon.training.checkpointing import (
     check_resume,
@@ -143,6 +144,7 @@ class Trainer:
         else:
             extra = {}
             self.model = create_model(args.preset, **overrides)
+        self._setup_qat()
         self.model.to(self.device)
         if args.channels_last:
             # About 2x faster convolutions on CPU here (measured, see docs/training_plan.md).
@@ -258,6 +260,69 @@ class Trainer:
             f"{frozen:,} parameters frozen"
         )
 
+    def _setup_qat(self) -> None:
+        """``--qat``: make the trunk quantisation-aware (BatchNorm folded, fake int8); its ranges
+        are calibrated at the start of :meth:`run` (:meth:`_calibrate_qat`)."""
+        args = self.args
+        if args.qat_calibration_steps < 1:
+            raise TrainingError(
+                f"--qat-calibration-steps {args.qat_calibration_steps}: at least one batch"
+            )
+        if not args.qat:
+            if self.model.config.qat:
+                self.log("the network is quantisation-aware (its checkpoint's config): QAT goes on")
+            return
+        if self.model.config.qat:
+            return  # resumed, or started from a QAT checkpoint: folded and calibrated already
+        try:
+            self.model.quantize_trunk()
+        except ModelError as exc:
+            raise TrainingError(f"--qat: {exc}") from exc
+        self.log(
+            f"--qat: trunk quantisation-aware, {len(quantized.quantized_convs(self.model))} convs "
+            "with BatchNorm folded, int8 weights and uint8 activations"
+        )
+
+    def _calibrate_qat(self) -> None:
+        """Observe the activation ranges over ``--qat-calibration-steps`` batches of epoch 0's
+        clips (forward only), then freeze them; a fresh weight average restarts from here."""
+        steps = self.args.qat_calibration_steps
+        self.dataset.set_epoch(0)
+        self.model.eval()
+        seen = 0
+        with quantized.observing(self.model), torch.no_grad():
+            for batch in self._loader(0, 0):
+                self.model(batch["frames"].to(self.device, non_blocking=True).float())
+                seen += 1
+                if seen >= steps:
+                    break
+        count = quantized.freeze(self.model)
+        self.log(
+            f"--qat: {count} activation ranges calibrated on {seen} batches "
+            f"({seen * self.args.batch_sequences * self.args.clip_length} frames) and frozen"
+        )
+        if self.ema is not None and self.ema.updates == 0:
+            self.ema = WeightAverage(self.model, self.args.ema)
+
+    def _loader(self, epoch: int, skip: int) -> DataLoader[Any]:
+        """Epoch ``epoch``'s clips in their order, the first ``skip`` left out."""
+        args = self.args
+        return DataLoader(
+            self.dataset,
+            batch_size=args.batch_sequences,
+            sampler=EpochSampler(len(self.dataset), args.seed, epoch, skip),
+            num_workers=args.workers,
+            drop_last=True,
+            pin_memory=self.device.type == "cuda",
+            worker_init_fn=worker_init if args.workers else None,
+            prefetch_factor=args.prefetch if args.workers else None,
+            persistent_workers=False,
+            # A worker that hangs (e.g. a fork-time lock) raises instead of stalling the run.
+            timeout=300.0 if args.workers else 0.0,
+            # Its own generator, so worker seeds never draw from (or depend on) the global RNG.
+            generator=torch.Generator().manual_seed(args.seed * 100_003 + epoch + 1),
+        )
+
     def _plan_epochs(self, epochs: int) -> None:
         """Set the run's length: the learning-rate cosine and the adaptive loss span it."""
         config = self.model.config
@@ -337,24 +402,12 @@ class Trainer:
 
         tqdm.monitor_interval = 0  # no monitor thread alive while DataLoader workers fork
         args = self.args
+        if self.model.config.qat and not quantized.is_calibrated(self.model):
+            self._calibrate_qat()
         while self.epoch < self.planned_epochs:
             self.dataset.set_epoch(self.epoch)
             skip = self.step_in_epoch * args.batch_sequences
-            loader = DataLoader(
-                self.dataset,
-                batch_size=args.batch_sequences,
-                sampler=EpochSampler(len(self.dataset), args.seed, self.epoch, skip),
-                num_workers=args.workers,
-                drop_last=True,
-                pin_memory=self.device.type == "cuda",
-                worker_init_fn=worker_init if args.workers else None,
-                prefetch_factor=args.prefetch if args.workers else None,
-                persistent_workers=False,
-                # A worker that hangs (e.g. a fork-time lock) raises instead of stalling the run.
-                timeout=300.0 if args.workers else 0.0,
-                # Its own generator, so worker seeds never draw from (or depend on) the global RNG.
-                generator=torch.Generator().manual_seed(args.seed * 100_003 + self.epoch + 1),
-            )
+            loader = self._loader(self.epoch, skip)
             self.model.train()
             set_batchnorm_mode(self.model, args.bn)
             data_s = compute_s = 0.0
