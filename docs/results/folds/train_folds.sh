@@ -49,6 +49,9 @@ case $run in
       # r4 (session 17): r3 at twice the budget (12 epochs, 1440 steps), the one change
       r4) stage="--preset single_effnet --epochs 12 --clips-per-epoch 960 --batch-sequences 8 \
         --clip-length 2 --lr 0.0005 --bn freeze --motion-from $D9 --model-option $(shape 320x96)";;
+      # r5 (session 17): r4 at a 448x128 letterbox (the input-size frontier)
+      r5) stage="--preset single_effnet --epochs 12 --clips-per-epoch 960 --batch-sequences 8 \
+        --clip-length 2 --lr 0.0005 --bn freeze --motion-from $D9 --model-option $(shape 448x128)";;
       *) echo "unknown recipe $recipe" >&2; exit 2;;
     esac
     stage="$stage --data $data --val $val";;
