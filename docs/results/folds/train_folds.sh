@@ -46,6 +46,10 @@ case $run in
       # share), peak 5e-4, 720 steps
       r3) stage="--preset single_effnet --epochs 6 --clips-per-epoch 960 --batch-sequences 8 \
         --clip-length 2 --lr 0.0005 --bn freeze --motion-from $D9 --model-option $(shape 320x96)";;
+      # r3b (session 17): r3 with another seed (4), the run-to-run spread of a fold score
+      r3b) stage="--preset single_effnet --epochs 6 --clips-per-epoch 960 --batch-sequences 8 \
+        --clip-length 2 --lr 0.0005 --bn freeze --motion-from $D9 --model-option $(shape 320x96) \
+        --seed 4";;
       # r4 (session 17): r3 at twice the budget (12 epochs, 1440 steps), the one change
       r4) stage="--preset single_effnet --epochs 12 --clips-per-epoch 960 --batch-sequences 8 \
         --clip-length 2 --lr 0.0005 --bn freeze --motion-from $D9 --model-option $(shape 320x96)";;
