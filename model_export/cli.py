@@ -40,7 +40,7 @@ from typing import Any
 import onnx
 
 from horizon.imaging import SHAPE_MODES, InputShape, InputShapeError
-from model_export.frames import FrameSpecError, default_frames, parse_frame_spec
+from model_export.frames import FrameSet, FrameSpecError, default_frames, parse_frame_spec
 from model_export.onnx_export import (
     DEFAULT_OPSET,
     EXPORTER,
@@ -429,6 +429,16 @@ def _verify_content(
     return all(r.passed for r in reports.values()), document
 
 
+def _verify_frames(args: argparse.Namespace, model: Any) -> FrameSet:
+    """The frames ``--verify`` runs: ``--verify-frames`` or the default sequence, fitted to the
+    model's input size and fit."""
+    config = model.config
+    size = (int(config.input_width), int(config.input_height), str(config.fit))
+    if args.verify_frames:
+        return parse_frame_spec(args.verify_frames, *size)
+    return default_frames(args.verify_steps, *size)
+
+
 def _refuse_with_qat(args: argparse.Namespace) -> None:
     """The options a QAT checkpoint's export does not take, each with what to do instead.
 
@@ -523,13 +533,7 @@ def _run_qat(args: argparse.Namespace, model: Any, metadata: Any) -> int:
         )
         status = 1
     if args.verify:
-        config = model.config
-        size = (int(config.input_width), int(config.input_height), str(config.fit))
-        frames = (
-            parse_frame_spec(args.verify_frames, *size)
-            if args.verify_frames
-            else default_frames(args.verify_steps, *size)
-        )
+        frames = _verify_frames(args, model)
         parity = check_qat_parity(
             model, path, frames.frames[: max(args.verify_steps, 1)], threads=args.threads or None
         )
@@ -591,16 +595,7 @@ def run(args: argparse.Namespace) -> int:
     )
     status = 0
     if args.verify:
-        size = (
-            int(model.config.input_width),
-            int(model.config.input_height),
-            str(model.config.fit),
-        )
-        frames = (
-            parse_frame_spec(args.verify_frames, *size)
-            if args.verify_frames
-            else default_frames(args.verify_steps, *size)
-        )
+        frames = _verify_frames(args, model)
         parity = check_parity(
             model, path, frames.frames[: max(args.verify_steps, 1)], threads=args.threads or None
         )

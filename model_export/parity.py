@@ -202,6 +202,17 @@ def compare(a: StepTrace, b: StepTrace, tolerance: float = FP32_TOLERANCE) -> Pa
     return ParityReport(a.steps, batch, max_abs, per_step, tolerance, scales, max_scaled)
 
 
+def cpu_session(
+    onnx_path: str | os.PathLike[str], threads: int | None = None
+) -> ort.InferenceSession:
+    """An onnxruntime CPU session of ``onnx_path`` (``threads`` intra-op threads; ``None``: its
+    default), as the parity checks run the exported file."""
+    options = ort.SessionOptions()
+    if threads:
+        options.intra_op_num_threads = threads
+    return ort.InferenceSession(os.fspath(onnx_path), options, providers=["CPUExecutionProvider"])
+
+
 def check_parity(
     model: nn.Module,
     onnx_path: str | os.PathLike[str],
@@ -225,12 +236,7 @@ def check_parity(
     """
     metadata = read_metadata(onnx_path)
     batches = stream_batch(frames, streams)
-    options = ort.SessionOptions()
-    if threads:
-        options.intra_op_num_threads = threads
-    session = ort.InferenceSession(
-        os.fspath(onnx_path), options, providers=["CPUExecutionProvider"]
-    )
+    session = cpu_session(onnx_path, threads)
     reference = torch_trace(model, metadata, batches, torch.float64)
     exported = onnx_trace(session, metadata, batches)
     return compare(reference, exported, tolerance)

@@ -43,7 +43,14 @@ from model_export.onnx_export import (
     export_step_onnx,
     read_metadata,
 )
-from model_export.parity import ParityReport, compare, onnx_trace, stream_batch, torch_trace
+from model_export.parity import (
+    ParityReport,
+    compare,
+    cpu_session,
+    onnx_trace,
+    stream_batch,
+    torch_trace,
+)
 from model_export.quantize import recurrent_nodes
 
 # The tolerances of the QDQ file against the torch fake-quant model. The two round alike except
@@ -280,12 +287,7 @@ def check_qat_parity(
     (T, H, W, 3) uint8, step by step with the state fed back (see :class:`QatParity`)."""
     metadata = read_metadata(onnx_path)
     batches = stream_batch(frames, streams)
-    options = ort.SessionOptions()
-    if threads:
-        options.intra_op_num_threads = threads
-    session = ort.InferenceSession(
-        os.fspath(onnx_path), options, providers=["CPUExecutionProvider"]
-    )
+    session = cpu_session(onnx_path, threads)
     reference = torch_trace(model, metadata, batches)
     exported = onnx_trace(session, metadata, batches)
     return QatParity(compare(reference, exported, QAT_STATE_TOLERANCE))

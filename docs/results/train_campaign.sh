@@ -30,12 +30,7 @@ S4="--lr 0.0001 --warmup-steps 50 --epochs 14 --clips-per-epoch 240 --checkpoint
 # Stage 5 (session 4, continued next session): both mounts on both sides, each drive on one side.
 # Train: drive 0009 (2011_09_26) and sequence 06 (2011_09_30); validate: drive 0013 (2011_09_26)
 # and sequence 04 (2011_09_30), as recorded and re-mounted, plus synth_val.
-MIX5="data_cache/synth_train:0.15 $K/2011_09_26_drive_0009:0.05 $O/odometry_06_image_0:0.04 \
- rotate:$K/2011_09_26_drive_0009:0.16 rotate:${K}_16x9/2011_09_26_drive_0009:0.07 \
- rotate:$O/odometry_06_image_0:0.16 rotate:${O}_16x9/odometry_06_image_0:0.07 \
- rotate:data_cache/yud/train:0.30"
-VAL5="data_cache/kitti/paper/2011_09_26_drive_0013 data_cache/kitti0013_remount_paper \
- $OP/odometry_04_image_2 data_cache/odometry04_remount_paper data_cache/synth_val"
+source docs/results/stage5_sets.sh  # K, O, OP, MIX5, VAL5
 S5="--lr 0.0001 --warmup-steps 50 --epochs 8 --clips-per-epoch 240 --checkpoint-minutes 5"
 # Stage 5b (session 5): the same split and score; 4x the clips per step (B = 8, so a step mixes
 # both mounts' clips instead of at most two sources) and a moving average of the weights.

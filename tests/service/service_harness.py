@@ -127,6 +127,19 @@ def running_server(
         sock.close()
 
 
+def ws_url(base_url: str) -> str:
+    """The websocket stream URL of a server at ``base_url`` (``http://127.0.0.1:PORT``)."""
+    return base_url.replace("http://", "ws://") + "/v1/stream"
+
+
+def wait_detached(registry: Any, stream_id: str, timeout_s: float = 5.0) -> None:
+    """Block until the service's stream registry holds ``stream_id`` as detached (resumable)."""
+    deadline = time.monotonic() + timeout_s
+    while stream_id not in registry.detached:
+        assert time.monotonic() < deadline, f"stream {stream_id} was not detached"
+        time.sleep(0.01)
+
+
 async def stream_images(
     ws_url: str,
     images: Iterable[bytes],

@@ -11,7 +11,14 @@ from typing import Any
 
 import httpx
 import pytest
-from service_harness import make_settings, png_frames, running_server, stream_images
+from service_harness import (
+    make_settings,
+    png_frames,
+    running_server,
+    stream_images,
+    wait_detached,
+    ws_url,
+)
 from websockets.asyncio.client import connect
 
 from horizon.calibration import (
@@ -25,10 +32,6 @@ from horizon.geometry import Intrinsics, Pose, up_from_horizon
 from service.app import create_app
 from service.engine import Engine
 from service.stream import StreamState, process_frame
-
-
-def _ws(base: str) -> str:
-    return base.replace("http://", "ws://") + "/v1/stream"
 
 
 def test_the_stream_feeds_the_raw_line_to_the_estimator(toy_models: dict[str, Path]) -> None:
@@ -111,9 +114,9 @@ def test_calibration_over_real_sockets(toy_models: dict[str, Path]) -> None:
         return out
 
     with running_server(create_app(settings), settings) as (base, _):
-        answers = asyncio.run(asyncio.wait_for(drive(_ws(base)), 30))
+        answers = asyncio.run(asyncio.wait_for(drive(ws_url(base)), 30))
         _, off = asyncio.run(
-            stream_images(_ws(base), encoded[:1], start={"calibration": {"enabled": False}})
+            stream_images(ws_url(base), encoded[:1], start={"calibration": {"enabled": False}})
         )
         rest = httpx.post(
             base + "/v1/horizon",
@@ -155,9 +158,9 @@ def test_calibration_off_by_setting_and_on_by_the_stream(toy_models: dict[str, P
     )
     _, encoded = png_frames(1, 160, 120, seed=44)
     with running_server(create_app(settings), settings) as (base, _):
-        _, off = asyncio.run(stream_images(_ws(base), encoded))
+        _, off = asyncio.run(stream_images(ws_url(base), encoded))
         _, on = asyncio.run(
-            stream_images(_ws(base), encoded, start={"calibration": {"enabled": True}})
+            stream_images(ws_url(base), encoded, start={"calibration": {"enabled": True}})
         )
     assert "mount" not in off[0]
     assert on[0]["mount"]["frames"] == 1
@@ -177,13 +180,9 @@ def test_a_resumed_stream_keeps_its_mount(toy_models: dict[str, Path]) -> None:
         return dict(started)
 
     with running_server(create_app(settings), settings) as (base, server):
-        url = _ws(base)
+        url = ws_url(base)
         started = asyncio.run(first_part(url))
-        registry = server.config.app.state.context.registry
-        for _ in range(200):
-            if started["stream_id"] in registry.detached:
-                break
-            asyncio.run(asyncio.sleep(0.01))
+        wait_detached(server.config.app.state.context.registry, started["stream_id"])
         _, answers = asyncio.run(
             stream_images(
                 url,

@@ -21,7 +21,7 @@ import onnxruntime as ort
 import pytest
 import service_models
 from fastapi.testclient import TestClient
-from service_harness import assert_line, make_settings, png_frames, running_server
+from service_harness import assert_line, make_settings, png_frames, running_server, ws_url
 from websockets.asyncio.client import connect
 
 from horizon.geometry import GeometryError, Horizon, ImageFit
@@ -76,10 +76,6 @@ class ShapeReference:
 
 def _tol(size: tuple[int, int]) -> float:
     return EPS * (size[1] + size[0] / 2)
-
-
-def _ws(base: str) -> str:
-    return base.replace("http://", "ws://") + "/v1/stream"
 
 
 def _truncated(png: bytes) -> bytes:
@@ -199,7 +195,7 @@ def test_two_streams_of_different_sizes_over_real_sockets(content_model: Path) -
             return started, out_a, out_b
 
     with running_server(create_app(settings), settings) as (base, _):
-        started, out_a, out_b = asyncio.run(asyncio.wait_for(drive(_ws(base)), 60))
+        started, out_a, out_b = asyncio.run(asyncio.wait_for(drive(ws_url(base)), 60))
     assert started["model"]["metadata"]["input_shape"]["mode"] == "width"
     assert out_a[0]["type"] == "error" and out_a[0]["code"] == "bad_image"
     ref_a = ShapeReference(content_model, WIDE_SHAPE)
@@ -344,7 +340,7 @@ def test_a_frame_decoded_ahead_is_fitted_again_into_the_committed_shape(
     app = create_app(settings, engine=engine)
     with running_server(app, settings) as (base, server):
         context = server.config.app.state.context
-        held, first, second = asyncio.run(asyncio.wait_for(drive(_ws(base), context), 30))
+        held, first, second = asyncio.run(asyncio.wait_for(drive(ws_url(base), context), 30))
     assert held["input_size"] == first["input_size"] == list(TALL_SHAPE)
     assert second["image_size"] == list(WIDE) and second["input_size"] == list(TALL_SHAPE)
     reference = ShapeReference(content_model, TALL_SHAPE)

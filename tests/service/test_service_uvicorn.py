@@ -21,6 +21,8 @@ from service_harness import (
     png_frames,
     running_server,
     stream_images,
+    wait_detached,
+    ws_url,
 )
 from websockets.asyncio.client import connect
 from websockets.exceptions import ConnectionClosed
@@ -28,10 +30,6 @@ from websockets.exceptions import ConnectionClosed
 from service.app import create_app
 
 REPO = Path(__file__).resolve().parents[2]
-
-
-def _ws(base: str) -> str:
-    return base.replace("http://", "ws://") + "/v1/stream"
 
 
 def test_interleaved_streams_over_real_sockets(toy_models: dict[str, Path]) -> None:
@@ -54,7 +52,7 @@ def test_interleaved_streams_over_real_sockets(toy_models: dict[str, Path]) -> N
             return out_a, out_b
 
     with running_server(create_app(settings), settings) as (base, _):
-        out_a, out_b = asyncio.run(asyncio.wait_for(drive(_ws(base)), 30))
+        out_a, out_b = asyncio.run(asyncio.wait_for(drive(ws_url(base)), 30))
         assert httpx.get(base + "/healthz", timeout=5).json() == {"status": "ok"}
     ref_a, ref_b = Reference(toy_models["temporal"]), Reference(toy_models["temporal"])
     for i in range(4):
@@ -86,14 +84,10 @@ def test_stream_helper_resume_and_auth(toy_models: dict[str, Path]) -> None:
             return info.value.rcvd.code if info.value.rcvd else None
 
     with running_server(create_app(settings), settings) as (base, server):
-        url = _ws(base)
+        url = ws_url(base)
         assert asyncio.run(refused(url)) == 1008
         started = asyncio.run(first_part(url))
-        registry = server.config.app.state.context.registry
-        for _ in range(200):
-            if started["stream_id"] in registry.detached:
-                break
-            asyncio.run(asyncio.sleep(0.01))
+        wait_detached(server.config.app.state.context.registry, started["stream_id"])
         resumed, answers = asyncio.run(
             stream_images(
                 url,
@@ -138,7 +132,7 @@ def test_graceful_shutdown_answers_received_frames_then_closes_1001(
                 return types, closed.rcvd.code if closed.rcvd else None
 
     with running_server(app, settings) as (base, server):
-        types, code = asyncio.run(asyncio.wait_for(drive(_ws(base), server), 30))
+        types, code = asyncio.run(asyncio.wait_for(drive(ws_url(base), server), 30))
     assert types == ["horizon", "horizon", "horizon"]
     assert code == 1001
 
@@ -158,7 +152,7 @@ def test_oversized_message_closes_1009(toy_models: dict[str, Path]) -> None:
             return code, info.value.rcvd.code if info.value.rcvd else None
 
     with running_server(create_app(settings), settings) as (base, _):
-        assert asyncio.run(asyncio.wait_for(drive(_ws(base)), 30)) == ("too_large", 1009)
+        assert asyncio.run(asyncio.wait_for(drive(ws_url(base)), 30)) == ("too_large", 1009)
 
 
 def test_service_never_imports_torch(toy_models: dict[str, Path]) -> None:

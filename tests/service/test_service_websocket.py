@@ -10,7 +10,14 @@ from typing import Any
 
 import pytest
 from fastapi.testclient import TestClient
-from service_harness import GatedEngine, Reference, assert_line, batch_tolerance_px, png_frames
+from service_harness import (
+    GatedEngine,
+    Reference,
+    assert_line,
+    batch_tolerance_px,
+    png_frames,
+    wait_detached,
+)
 from starlette.websockets import WebSocketDisconnect
 
 from horizon.geometry import Intrinsics, pose_from_horizon
@@ -306,11 +313,7 @@ def test_max_in_flight_one_drops_the_arriving_frame(
 
 
 def _wait_detached(client: TestClient, stream_id: str) -> None:
-    registry = client.app.state.context.registry  # type: ignore[attr-defined]
-    deadline = time.monotonic() + 5
-    while stream_id not in registry.detached:
-        assert time.monotonic() < deadline, "stream was not detached"
-        time.sleep(0.01)
+    wait_detached(client.app.state.context.registry, stream_id)  # type: ignore[attr-defined]
 
 
 def test_resume_continues_state_and_frame_numbers(

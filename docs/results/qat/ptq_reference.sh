@@ -5,13 +5,7 @@
 # rounding step), exported from that step's weights and scored on the same five sets.
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
-K=data_cache/kitti/original O=data_cache/odometry/original OP=data_cache/odometry/paper
-MIX5="data_cache/synth_train:0.15 $K/2011_09_26_drive_0009:0.05 $O/odometry_06_image_0:0.04 \
- rotate:$K/2011_09_26_drive_0009:0.16 rotate:${K}_16x9/2011_09_26_drive_0009:0.07 \
- rotate:$O/odometry_06_image_0:0.16 rotate:${O}_16x9/odometry_06_image_0:0.07 \
- rotate:data_cache/yud/train:0.30"
-VAL5="data_cache/kitti/paper/2011_09_26_drive_0013 data_cache/kitti0013_remount_paper \
- $OP/odometry_04_image_2 data_cache/odometry04_remount_paper data_cache/synth_val"
+source docs/results/stage5_sets.sh  # K, O, OP, MIX5, VAL5
 RUN=runs/qat/default_ptq
 INIT=runs/qat/default_recovered.pt
 [ -f "$INIT" ] || .venv/bin/python -m model_export.recover models/default.onnx --out "$INIT"

@@ -1,6 +1,7 @@
 #!/bin/bash
 # Issue 31 item 2: quantisation-aware int8 of the served default (docs/models.md, "Quantisation-aware
-# int8"). Written before its run; NOT RUN yet. Re-run with the same arguments to resume (--resume).
+# int8"). Written before its run; session 16 ran it shortened (90 steps of 2 clips, campaign stage
+# 23 in docs/results/campaign.md). Re-run with the same arguments to resume (--resume).
 #   1. the served weights, recovered from models/default.onnx;
 #   2. a QAT fine-tune on the stage-5 mix with stage 12's recipe (docs/results/train_campaign.sh,
 #      default_s12: 8 clips of 8 frames a step, 6 epochs of 30 steps = 180 steps, peak lr 1.25e-5,
@@ -12,13 +13,7 @@
 # About 30-60 min of training on 2 cores, 20 min of evaluation. Usage: run_qat.sh [extra train args]
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
-K=data_cache/kitti/original O=data_cache/odometry/original OP=data_cache/odometry/paper
-MIX5="data_cache/synth_train:0.15 $K/2011_09_26_drive_0009:0.05 $O/odometry_06_image_0:0.04 \
- rotate:$K/2011_09_26_drive_0009:0.16 rotate:${K}_16x9/2011_09_26_drive_0009:0.07 \
- rotate:$O/odometry_06_image_0:0.16 rotate:${O}_16x9/odometry_06_image_0:0.07 \
- rotate:data_cache/yud/train:0.30"
-VAL5="data_cache/kitti/paper/2011_09_26_drive_0013 data_cache/kitti0013_remount_paper \
- $OP/odometry_04_image_2 data_cache/odometry04_remount_paper data_cache/synth_val"
+source docs/results/stage5_sets.sh  # K, O, OP, MIX5, VAL5
 RUN=runs/qat/default_qat
 INIT=runs/qat/default_recovered.pt
 [ -f "$INIT" ] || .venv/bin/python -m model_export.recover models/default.onnx --out "$INIT"
