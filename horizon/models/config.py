@@ -12,6 +12,7 @@ from horizon.models.errors import ModelError
 BACKBONES = ("resnet18", "effnet_lite0")
 KINDS = ("temporal", "single", "tcn")
 FITS = ("letterbox", "resize")
+POOLS = ("mean", "moment")
 
 
 @dataclass(frozen=True)
@@ -41,6 +42,12 @@ class ModelConfig:
             reduction with BatchNorm folded and fake int8 (``horizon train --qat``); EfficientNet
             trunks with a reduction only. Written into :meth:`to_dict` only when set, so the
             configs of float models read as before.
+        pool: how the last feature map becomes the head's input. ``"mean"``: global average
+            pooling (the paper's). ``"moment"``: the mean and the mean weighted by the column's
+            position across the width (-1 at the left border, +1 at the right), twice the channels.
+            A mean is blind to left against right, so over mirror-symmetric (ImageNet) features it
+            cannot tell a roll from its mirror image; the moment can (docs/results/folds/README.md,
+            2026-12-24). Written into :meth:`to_dict` only when not ``"mean"``.
     """
 
     name: str
@@ -58,6 +65,7 @@ class ModelConfig:
     reduce_channels: int = 0
     head_hidden: int = 256
     qat: bool = False
+    pool: str = "mean"
 
     def __post_init__(self) -> None:
         if self.backbone not in BACKBONES:
@@ -70,6 +78,8 @@ class ModelConfig:
             raise ModelError(f"{self.name}: unknown cell {self.cell!r}; choose one of {CELLS}")
         if self.fit not in FITS:
             raise ModelError(f"{self.name}: unknown fit {self.fit!r}; choose one of {FITS}")
+        if self.pool not in POOLS:
+            raise ModelError(f"{self.name}: unknown pool {self.pool!r}; choose one of {POOLS}")
         if not (self.init in ("random", "imagenet") or self.init.startswith("imagenet:")):
             raise ModelError(
                 f"{self.name}: init must be 'random', 'imagenet' or 'imagenet:PATH', got {self.init!r}"
@@ -126,6 +136,8 @@ class ModelConfig:
         d["tcn_widths"] = list(self.tcn_widths)
         if not self.qat:
             del d["qat"]
+        if self.pool == "mean":
+            del d["pool"]
         return d
 
     @classmethod

@@ -75,6 +75,8 @@ class HorizonNet(nn.Module):
             else:
                 self.tcn = TCNStack(channels, channels, config.tcn_widths, 1)
             channels = self.tcn.out_channels
+        if config.pool == "moment":
+            channels *= 2
         self.head = nn.Sequential(
             nn.Linear(channels, config.head_hidden), nn.ReLU(), nn.Linear(config.head_hidden, 2)
         )
@@ -188,15 +190,28 @@ class HorizonNet(nn.Module):
                     keep = (~reset[:, t]).to(features.dtype).view(b, 1, 1, 1)
                     state = tuple(tensor * keep for tensor in state)
                 y, state = self.lstm.step(features[:, t], state)
-                pooled_steps.append(y.mean(dim=(2, 3)))
+                pooled_steps.append(self.pool(y))
             pooled = torch.stack(pooled_steps, dim=1)
         elif self.tcn is not None:
             y, state = self.tcn(features, state)
-            pooled = y.mean(dim=(3, 4))
+            pooled = self.pool(y.flatten(0, 1)).reshape(b, s, -1)
         else:
-            pooled = features.mean(dim=(3, 4))
+            pooled = self.pool(features.flatten(0, 1)).reshape(b, s, -1)
         out = self.head(pooled)  # (B, S, 2)
         return out[..., 0], out[..., 1], state
+
+    def pool(self, features: torch.Tensor) -> torch.Tensor:
+        """``(N, C, h, w)`` -> the head's input, ``(N, C)`` (mean) or ``(N, 2C)`` (moment: the mean
+        and the mean weighted by each column's centre across the width, in (-1, 1))."""
+        mean = features.mean(dim=(2, 3))
+        if self.config.pool == "mean":
+            return mean
+        # Column centres from the map's own width, so any input width (a dynamic ONNX axis) gets
+        # its own: x_j = (2j + 1) / w - 1 for j = 0 .. w-1.
+        ones = torch.ones_like(features[:1, :1, :1, :])
+        width = ones.sum(dim=-1, keepdim=True)
+        x = (2.0 * ones.cumsum(dim=-1) - 1.0) / width - 1.0
+        return torch.cat([mean, (features * x).mean(dim=(2, 3))], dim=1)
 
     def step(self, frame: torch.Tensor, state: State) -> tuple[torch.Tensor, torch.Tensor, State]:
         """One frame per stream: (B, 3, H, W) in [0, 255] -> ``(offset (B,), slope (B,), state)``.

@@ -56,6 +56,15 @@ case $run in
       # r5 (session 17): r4 at a 448x128 letterbox (the input-size frontier)
       r5) stage="--preset single_effnet --epochs 12 --clips-per-epoch 960 --batch-sequences 8 \
         --clip-length 2 --lr 0.0005 --bn freeze --motion-from $D9 --model-option $(shape 448x128)";;
+      # r6 (session 18): r4 with moment pooling (pool=moment: the mean and the column-position
+      # weighted mean of the last map), the one change
+      r6) stage="--preset single_effnet --epochs 12 --clips-per-epoch 960 --batch-sequences 8 \
+        --clip-length 2 --lr 0.0005 --bn freeze --motion-from $D9 --model-option $(shape 320x96) \
+        pool=moment";;
+      # r6b (session 18): r6 with another seed (4), as r3b was to r3
+      r6b) stage="--preset single_effnet --epochs 12 --clips-per-epoch 960 --batch-sequences 8 \
+        --clip-length 2 --lr 0.0005 --bn freeze --motion-from $D9 --model-option $(shape 320x96) \
+        pool=moment --seed 4";;
       *) echo "unknown recipe $recipe" >&2; exit 2;;
     esac
     stage="$stage --data $data --val $val";;
