@@ -13,14 +13,17 @@ F=data_cache/folds
 OUT=docs/results/folds/eval_$1
 CACHE=runs/folds/eval/predictions
 first=$1
+# The model of a run: its final weight average (ema.pt) where the recipe keeps one (--ema, fixed
+# by the recipe, not picked), else its last checkpoint.
+model_of() { if [ -f "$1/ema.pt" ]; then echo "$1/ema.pt"; else echo "$1/last.pt"; fi; }
 for fold in a b; do
   compare=(default=models/default.onnx)
   for recipe in "$@"; do
-    [ "$recipe" = "$first" ] || compare+=("$recipe=runs/folds/f${fold}_$recipe/last.pt")
+    [ "$recipe" = "$first" ] || compare+=("$recipe=$(model_of "runs/folds/f${fold}_$recipe")")
   done
   for set in val_video val_video_remount val_stills val_stills_remount; do
     run=runs/folds/eval/$fold/$set
-    .venv/bin/horizon evaluate --model "runs/folds/f${fold}_$first/last.pt" --name "$first" \
+    .venv/bin/horizon evaluate --model "$(model_of "runs/folds/f${fold}_$first")" --name "$first" \
       --single models/single.onnx --single-name "served twin" --compare "${compare[@]}" \
       --train-mean-from "$F/$fold/train_video" "$F/$fold/train_stills" --vp \
       --data "$F/$fold/$set" --out "$run" --title "fold $fold: $set" --max-plots 0 \

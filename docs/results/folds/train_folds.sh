@@ -65,6 +65,11 @@ case $run in
       r6b) stage="--preset single_effnet --epochs 12 --clips-per-epoch 960 --batch-sequences 8 \
         --clip-length 2 --lr 0.0005 --bn freeze --motion-from $D9 --model-option $(shape 320x96) \
         pool=moment --seed 4";;
+      # r7 (session 18): r6 with an exponential moving average of the weights (--ema 0.995, a
+      # half-life of about 140 steps); the model is the final average, runs/folds/f?_r7/ema.pt
+      r7) stage="--preset single_effnet --epochs 12 --clips-per-epoch 960 --batch-sequences 8 \
+        --clip-length 2 --lr 0.0005 --bn freeze --motion-from $D9 --model-option $(shape 320x96) \
+        pool=moment --ema 0.995";;
       *) echo "unknown recipe $recipe" >&2; exit 2;;
     esac
     stage="$stage --data $data --val $val";;
