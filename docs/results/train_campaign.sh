@@ -2,8 +2,9 @@
 # Issue 15's training campaign (split and selection rule: docs/results/campaign.md). Re-run with the
 # same arguments to resume a run (--resume). Usage: train_campaign.sh RUN [extra horizon-train args]
 #   RUN: default (tchl_effnet), twin (single_effnet): stem + blocks 0-2 frozen, every BatchNorm frozen
-#   (stage 1 weights: python -m model_export.recover models/campaign/stage1_default.onnx
-#    --out runs/stage1/default.pt, and stage1_single.onnx -> runs/stage1/single.pt)
+#   (stage 1 weights: python -m model_export.recover \
+#    "$(python docs/results/campaign_files.py stage1_default.onnx)" --out runs/stage1/default.pt,
+#    and stage1_single.onnx -> runs/stage1/single.pt; both left the tree, issue 32)
 #   The first probes (freeze through block 2 or 10, backbone BatchNorm frozen only) were
 #   default_a / default_b / twin_a with --bn freeze (docs/results/campaign.md).
 set -euo pipefail
