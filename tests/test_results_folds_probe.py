@@ -13,6 +13,8 @@ import pytest
 import torch
 from tiny_data import write_tiny_dataset
 
+from horizon.models import create_model, save_checkpoint
+
 
 @pytest.fixture(scope="module")
 def probe(load_script: Callable[[str], ModuleType]) -> ModuleType:
@@ -55,13 +57,16 @@ def test_probe_of_an_untrained_network_end_to_end(
 ) -> None:
     train = write_tiny_dataset(tmp_path / "train", sequences=2, frames=12, seed=0)
     val = write_tiny_dataset(tmp_path / "val", sequences=1, frames=8, seed=1)
+    moment = create_model("single_effnet", input_width=128, input_height=64, pool="moment")
+    checkpoint = save_checkpoint(tmp_path / "moment.pt", moment)
     status = probe.main(
-        ["imagenet:single_effnet:128x64", "--data", f"rotate:{train}", "--val", str(val),
-         "--frames", "12"]
+        ["imagenet:single_effnet:128x64", str(checkpoint), "--data", f"rotate:{train}",
+         "--val", str(val), "--frames", "12"]
     )  # fmt: skip
     printed = capsys.readouterr().out
     assert status == 0
-    rows = [line for line in printed.splitlines() if line.startswith("imagenet:")]
-    assert [row.split(" | ")[1] for row in rows] == [*probe.LAYERS, "own output"]
-    for row in rows:
-        assert all(np.isfinite(float(v.split()[0])) for v in row.split(" | ")[2:])
+    for name in ("imagenet:", str(checkpoint)):
+        rows = [line for line in printed.splitlines() if line.startswith(name)]
+        assert [row.split(" | ")[1] for row in rows] == [*probe.LAYERS, "own output"]
+        for row in rows:
+            assert all(np.isfinite(float(v.split()[0])) for v in row.split(" | ")[2:])

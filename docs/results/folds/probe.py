@@ -52,7 +52,7 @@ def pooled_features(
         trunk = model.backbone(x)
         reduced = model.reduce(trunk)
         pooled = reduced.mean(dim=(2, 3))
-        hidden = model.head[1](model.head[0](pooled))
+        hidden = model.head[1](model.head[0](model.pool(reduced)))
         out = model.head[2](hidden) if model.lstm is None and model.tcn is None else None
     feats = {"trunk": trunk.mean(dim=(2, 3)).numpy(), "reduce": pooled.numpy()}
     feats["hidden"] = hidden.numpy()
