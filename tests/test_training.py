@@ -236,6 +236,29 @@ def test_init_from_may_fine_tune_at_another_input_shape_with_the_same_weights(
         training.main([*argv, "--lr", "1e-12", "--optimizer", "adamw", "--resume"])
 
 
+def test_init_from_a_mean_pooled_checkpoint_may_add_moment_pooling(
+    tiny: Path, tmp_path: Path
+) -> None:
+    """``--model-option pool=moment`` on a mean-pooled ``--init-from`` widens its head with zero
+    moment weights, so the second stage starts at the first stage's network."""
+    first = tmp_path / "stage1"
+    assert training.main(_argv(tiny, first, "--max-steps", "1")) == 0
+    second = tmp_path / "moment"
+    argv = _argv(tiny, second, "--init-from", str(first / "last.pt"), "--max-steps", "1")
+    argv[argv.index("--epochs") + 1] = "1"
+    argv.insert(argv.index("--model-option") + 1, "pool=moment")
+    assert training.main([*argv, "--lr", "1e-12", "--optimizer", "adamw"]) == 0
+    model, _ = load_checkpoint(second / "last.pt")
+    assert model.config.pool == "moment"
+    before = _weights(first / "last.pt")
+    head = model.state_dict()["head.0.weight"]
+    torch.testing.assert_close(
+        head[:, : head.shape[1] // 2], before["head.0.weight"], atol=1e-6, rtol=0
+    )
+    assert float(head[:, head.shape[1] // 2 :].abs().max()) < 1e-6
+    assert "moment pooling added" in (second / "train.log").read_text()
+
+
 def _tiny_model(preset: str, **extra: object) -> torch.nn.Module:
     from horizon.models import create_model
 

@@ -16,7 +16,7 @@ from typing import Any
 from horizon.models.checkpoint import load_checkpoint, save_checkpoint
 from horizon.models.config import ModelConfig
 from horizon.models.errors import ModelError
-from horizon.models.networks import HorizonNet, build_model
+from horizon.models.networks import HorizonNet, build_model, moment_pooled
 from horizon.models.presets import DEFAULT_PRESET, PRESETS
 from horizon.models.tcn import receptive_field
 
@@ -47,6 +47,7 @@ __all__ = [
     "build_model",
     "create_model",
     "load_checkpoint",
+    "moment_pooled",
     "receptive_field",
     "save_checkpoint",
 ]

@@ -222,6 +222,26 @@ class HorizonNet(nn.Module):
         return offset[:, 0], slope[:, 0], new_state
 
 
+def moment_pooled(model: HorizonNet) -> HorizonNet:
+    """A copy of a mean-pooled ``model`` with moment pooling (``pool="moment"``) that computes
+    exactly what ``model`` computes: the head's first layer reads the moment half with weights of
+    zero, so a fine-tune starts at the given network and learns the moment from there.
+
+    Raises:
+        ModelError: when ``model`` is not mean-pooled.
+    """
+    if model.config.pool != "mean":
+        raise ModelError(f"{model.config.name}: already {model.config.pool}-pooled")
+    wider = HorizonNet(model.config.replace(pool="moment", qat=False))
+    if model.config.qat:
+        wider.quantize_trunk()
+    weights = model.state_dict()
+    first = weights["head.0.weight"]
+    weights["head.0.weight"] = torch.cat([first, torch.zeros_like(first)], dim=1)
+    wider.load_state_dict(weights, strict=True)
+    return wider.train(model.training)
+
+
 def build_model(config: ModelConfig, load_weights: bool = True) -> HorizonNet:
     """Build a network from a config and initialise it as ``config.init`` says.
 

@@ -22,7 +22,13 @@ from torch.utils.data import DataLoader
 
 from horizon.baselines import TrainingMean
 from horizon.losses import AdaptiveLoss, error_change
-from horizon.models import create_model, load_checkpoint, quantized, save_checkpoint
+from horizon.models import (
+    create_model,
+    load_checkpoint,
+    moment_pooled,
+    quantized,
+    save_checkpoint,
+)
 from horizon.models.errors import ModelError
 from horizon.training.budget import epochs_that_fit, stop_reason
 from horizon.training.checkpointing import (
@@ -108,6 +114,9 @@ class Trainer:
         elif args.init_from:
             extra = {}
             self.model, _ = load_checkpoint(Path(args.init_from), map_location="cpu")
+            if overrides.get("pool") == "moment" and self.model.config.pool == "mean":
+                self.model = moment_pooled(self.model)
+                self.log("moment pooling added to --init-from's head (its moment weights at zero)")
             if self.model.config.name != args.preset:
                 source = self.model
                 self.model = create_model(args.preset, **{**overrides, "init": "random"})

@@ -1,6 +1,6 @@
-"""The real networks of horizon.models export with parity: the default preset's architecture and
-its naive-residual variant at a small input (fast), and the full-size presets, the TCN and a real
-checkpoint (slow)."""
+"""The real networks of horizon.models export with parity: every kind of network (the default's
+architecture, its naive-residual variant, the twin, the ResNet and the TCN) at a small input, and
+a real full-size checkpoint end to end (slow)."""
 
 from __future__ import annotations
 
@@ -35,12 +35,11 @@ def test_temporal_effnet_architectures_at_a_small_input(name: str, tmp_path: Pat
     _parity(name, tmp_path, steps=16, input_width=128, input_height=64)
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize(
-    "name", ["tchl_effnet", "single_effnet", "tchl_resnet18", "tcn_effnet_1335"]
-)
-def test_full_size_presets(name: str, tmp_path: Path) -> None:
-    _parity(name, tmp_path)
+# The other kinds at a small input too: the default's full-size export is the end-to-end test below
+# (issue 32: the four full-size exports took 285 s, 29 % of make test, and covered the same graphs)
+@pytest.mark.parametrize("name", ["single_effnet", "tchl_resnet18", "tcn_effnet_1335"])
+def test_other_presets_at_a_small_input(name: str, tmp_path: Path) -> None:
+    _parity(name, tmp_path, steps=16, input_width=128, input_height=64)
 
 
 @pytest.mark.slow

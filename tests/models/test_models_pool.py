@@ -14,7 +14,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from horizon.models import ModelConfig, ModelError, create_model
+from horizon.models import ModelConfig, ModelError, create_model, moment_pooled
 from horizon.models.networks import HorizonNet
 
 SMALL = {"input_width": 128, "input_height": 64, "init": "random"}
@@ -109,3 +109,18 @@ def test_moment_pooling_exports_with_a_dynamic_width(tmp_path: Path) -> None:
         features = torch.randn(1, 3, 2, columns)
         (got,) = session.run(None, {session.get_inputs()[0].name: features.numpy()})
         np.testing.assert_allclose(got, model.pool(features).numpy(), atol=1e-6)
+
+
+@pytest.mark.parametrize("name", ["single_effnet", "tchl_effnet"])
+def test_a_mean_pooled_network_widens_to_moment_pooling_unchanged(name: str) -> None:
+    model = _model(name)
+    torch.nn.init.normal_(model.head[2].weight, std=1.0)  # type: ignore[arg-type]
+    wider = moment_pooled(model)
+    assert wider.config.pool == "moment" and model.config.pool == "mean"
+    frames = torch.rand(2, 3, 3, 64, 128) * 255.0
+    with torch.no_grad():
+        before, after = model(frames), wider(frames)
+    torch.testing.assert_close(after[0], before[0], rtol=0, atol=1e-6)
+    torch.testing.assert_close(after[1], before[1], rtol=0, atol=1e-6)
+    with pytest.raises(ModelError, match="already moment-pooled"):
+        moment_pooled(wider)
