@@ -228,13 +228,15 @@ def moment_pooled(model: HorizonNet) -> HorizonNet:
     zero, so a fine-tune starts at the given network and learns the moment from there.
 
     Raises:
-        ModelError: when ``model`` is not mean-pooled.
+        ModelError: when ``model`` is not mean-pooled, or is quantisation-aware (widen first).
     """
     if model.config.pool != "mean":
         raise ModelError(f"{model.config.name}: already {model.config.pool}-pooled")
-    wider = HorizonNet(model.config.replace(pool="moment", qat=False))
     if model.config.qat:
-        wider.quantize_trunk()
+        raise ModelError(
+            f"{model.config.name}: quantisation-aware; add moment pooling before --qat"
+        )
+    wider = HorizonNet(model.config.replace(pool="moment"))
     weights = model.state_dict()
     first = weights["head.0.weight"]
     weights["head.0.weight"] = torch.cat([first, torch.zeros_like(first)], dim=1)
