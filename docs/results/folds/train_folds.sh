@@ -70,6 +70,10 @@ case $run in
       r7) stage="--preset single_effnet --epochs 12 --clips-per-epoch 960 --batch-sequences 8 \
         --clip-length 2 --lr 0.0005 --bn freeze --motion-from $D9 --model-option $(shape 320x96) \
         pool=moment --ema 0.995";;
+      # r8 (session 18): r6 at a 448x128 letterbox (r5's input, the input-size frontier)
+      r8) stage="--preset single_effnet --epochs 12 --clips-per-epoch 960 --batch-sequences 8 \
+        --clip-length 2 --lr 0.0005 --bn freeze --motion-from $D9 --model-option $(shape 448x128) \
+        pool=moment";;
       *) echo "unknown recipe $recipe" >&2; exit 2;;
     esac
     stage="$stage --data $data --val $val";;
