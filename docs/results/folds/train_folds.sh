@@ -25,6 +25,10 @@ FA_DATA="$DATE_FREE $F/a/train_video:0.15 imu:$F/a/train_video:0.2 imu:$F/a/trai
 FB_DATA="$DATE_FREE $F/b/train_video:0.15 imu:$F/b/train_video:0.2 imu:$F/b/train_stills:0.25"
 FA_VAL="$F/a/val_video $F/a/val_video_remount $F/a/val_stills $F/a/val_stills_remount"
 FB_VAL="$F/b/val_video $F/b/val_video_remount $F/b/val_stills $F/b/val_stills_remount"
+# r3's recipe from ImageNet (720 steps) and r4's (the same at 1440 steps); recipes add to one
+R3="--preset single_effnet --epochs 6 --clips-per-epoch 960 --batch-sequences 8 --clip-length 2 \
+ --lr 0.0005 --bn freeze --motion-from $D9"
+R4=${R3/--epochs 6/--epochs 12}
 run=$1; shift
 shape() { printf 'input_width=%s input_height=%s fit=letterbox' "${1%x*}" "${1#*x}"; }
 case $run in
@@ -44,36 +48,23 @@ case $run in
       # BatchNorm (--bn freeze: new layers use batch statistics; a later flag wins) and a batch of
       # 8 clips of 2 frames (16 frames of 8 mounts, so batch statistics keep what a clip's frames
       # share), peak 5e-4, 720 steps
-      r3) stage="--preset single_effnet --epochs 6 --clips-per-epoch 960 --batch-sequences 8 \
-        --clip-length 2 --lr 0.0005 --bn freeze --motion-from $D9 --model-option $(shape 320x96)";;
+      r3) stage="$R3 --model-option $(shape 320x96)";;
       # r3b (session 17): r3 with another seed (4), the run-to-run spread of a fold score
-      r3b) stage="--preset single_effnet --epochs 6 --clips-per-epoch 960 --batch-sequences 8 \
-        --clip-length 2 --lr 0.0005 --bn freeze --motion-from $D9 --model-option $(shape 320x96) \
-        --seed 4";;
+      r3b) stage="$R3 --model-option $(shape 320x96) --seed 4";;
       # r4 (session 17): r3 at twice the budget (12 epochs, 1440 steps), the one change
-      r4) stage="--preset single_effnet --epochs 12 --clips-per-epoch 960 --batch-sequences 8 \
-        --clip-length 2 --lr 0.0005 --bn freeze --motion-from $D9 --model-option $(shape 320x96)";;
+      r4) stage="$R4 --model-option $(shape 320x96)";;
       # r5 (session 17): r4 at a 448x128 letterbox (the input-size frontier)
-      r5) stage="--preset single_effnet --epochs 12 --clips-per-epoch 960 --batch-sequences 8 \
-        --clip-length 2 --lr 0.0005 --bn freeze --motion-from $D9 --model-option $(shape 448x128)";;
+      r5) stage="$R4 --model-option $(shape 448x128)";;
       # r6 (session 18): r4 with moment pooling (pool=moment: the mean and the column-position
       # weighted mean of the last map), the one change
-      r6) stage="--preset single_effnet --epochs 12 --clips-per-epoch 960 --batch-sequences 8 \
-        --clip-length 2 --lr 0.0005 --bn freeze --motion-from $D9 --model-option $(shape 320x96) \
-        pool=moment";;
+      r6) stage="$R4 --model-option $(shape 320x96) pool=moment";;
       # r6b (session 18): r6 with another seed (4), as r3b was to r3
-      r6b) stage="--preset single_effnet --epochs 12 --clips-per-epoch 960 --batch-sequences 8 \
-        --clip-length 2 --lr 0.0005 --bn freeze --motion-from $D9 --model-option $(shape 320x96) \
-        pool=moment --seed 4";;
+      r6b) stage="$R4 --model-option $(shape 320x96) pool=moment --seed 4";;
       # r7 (session 18): r6 with an exponential moving average of the weights (--ema 0.995, a
       # half-life of about 140 steps); the model is the final average, runs/folds/f?_r7/ema.pt
-      r7) stage="--preset single_effnet --epochs 12 --clips-per-epoch 960 --batch-sequences 8 \
-        --clip-length 2 --lr 0.0005 --bn freeze --motion-from $D9 --model-option $(shape 320x96) \
-        pool=moment --ema 0.995";;
+      r7) stage="$R4 --model-option $(shape 320x96) pool=moment --ema 0.995";;
       # r8 (session 18): r6 at a 448x128 letterbox (r5's input, the input-size frontier)
-      r8) stage="--preset single_effnet --epochs 12 --clips-per-epoch 960 --batch-sequences 8 \
-        --clip-length 2 --lr 0.0005 --bn freeze --motion-from $D9 --model-option $(shape 448x128) \
-        pool=moment";;
+      r8) stage="$R4 --model-option $(shape 448x128) pool=moment";;
       *) echo "unknown recipe $recipe" >&2; exit 2;;
     esac
     stage="$stage --data $data --val $val";;
