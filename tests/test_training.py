@@ -293,6 +293,8 @@ def test_a_twin_starts_its_naive_residual_network_exactly_and_the_proposed_one_w
 
     with pytest.raises(training.TrainingError, match="head_hidden=32"):
         init_from_other_preset(twin, _tiny_model("tchl_resnet18", head_hidden=32))
+    with pytest.raises(training.TrainingError, match="pool='moment'"):
+        init_from_other_preset(twin, _tiny_model("tchl_resnet18", pool="moment"))
     with pytest.raises(training.TrainingError, match="do not fit"):
         init_from_other_preset(naive, _tiny_model("single_resnet18"))
 

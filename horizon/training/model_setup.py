@@ -115,7 +115,9 @@ def parameter_groups(
 
 # Config fields a checkpoint of another preset must share to start a network (--init-from): the
 # trunk, the reduction and the head, and what the data pipeline feeds them.
-SHARED_FIELDS = ("backbone", "input_width", "input_height", "fit", "reduce_channels", "head_hidden")
+SHARED_FIELDS = (
+    "backbone", "input_width", "input_height", "fit", "reduce_channels", "head_hidden", "pool"
+)  # fmt: skip
 # What ``--init-from`` may change with ``--model-option``: how frames are fed, not the weights.
 INPUT_SHAPE_FIELDS = ("input_width", "input_height", "fit")
 
