@@ -1,10 +1,9 @@
-"""docs/results/folds/verticals.py: deviations and the weighted median by hand, and on a drawn
-scene of a rolled, pitched camera the edges agree with its own zenith, disagree with a level one by
-the roll, and turn a level line onto the true one; too few edges change nothing."""
+"""docs/results/folds/verticals.py end to end: on drawn frames of a rolled camera the edges agree
+with the labels and disagree with a level camera by the roll (the measurement itself is
+horizon.edges's, tested in test_edges.py)."""
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from pathlib import Path
 from types import ModuleType
@@ -14,7 +13,7 @@ import numpy as np
 import pytest
 
 from horizon.data.labels import FrameLabel, write_labels
-from horizon.geometry import Intrinsics, Pose, horizon_from_pose, max_horizon_error
+from horizon.geometry import Intrinsics, Pose, horizon_from_pose
 
 K = Intrinsics(300.0, 300.0, 330.0, 110.0)
 WIDTH, HEIGHT = 640, 240
@@ -38,65 +37,6 @@ def scene(pose: Pose, count: int = 40, seed: int = 0) -> np.ndarray:
         a, b = np.round(mid - d).astype(int), np.round(mid + d).astype(int)
         cv2.line(image, (int(a[0]), int(a[1])), (int(b[0]), int(b[1])), 255, 3)
     return image
-
-
-def test_deviation_by_hand(verticals: ModuleType) -> None:
-    k = K.matrix()
-    level = np.array([0.0, -1.0, 0.0])  # zenith at infinity: the image's vertical
-    lean = math.tan(math.radians(10.0)) * 100.0
-    segments = verticals.Segments(
-        np.array([[100.0, 50.0], [100.0, 50.0], [200.0, 50.0]]),
-        np.array([[100.0, 150.0], [100.0 + lean, 150.0], [200.0 - lean, 150.0]]),
-    )
-    dev = np.degrees(verticals.deviations(segments, level, k))
-    # vertical: 0; lower end to the right ("\"): +10; lower end to the left ("/"): -10
-    assert dev == pytest.approx([0.0, 10.0, -10.0], abs=1e-9)
-    # the ends swapped are the same segment
-    swapped = verticals.Segments(segments.b, segments.a)
-    assert np.degrees(verticals.deviations(swapped, level, k)) == pytest.approx(dev, abs=1e-9)
-
-
-def test_weighted_median_by_hand(verticals: ModuleType) -> None:
-    values = np.array([3.0, 1.0, 2.0])
-    assert verticals.weighted_median(values, np.ones(3)) == 2.0
-    assert verticals.weighted_median(values, np.array([5.0, 1.0, 1.0])) == 3.0
-    with pytest.raises(ValueError):
-        verticals.weighted_median(np.array([]), np.array([]))
-
-
-def test_edges_of_a_rolled_camera_agree_with_its_zenith_not_a_level_one(
-    verticals: ModuleType,
-) -> None:
-    segments = verticals.find_segments(scene(TRUE))
-    k = K.matrix()
-    own = verticals.residual_roll(segments, TRUE.up(), k)
-    level = verticals.residual_roll(segments, Pose(0.0, TRUE.pitch_deg).up(), k, window_deg=12.0)
-    assert own is not None and level is not None
-    assert abs(own[0]) < 0.2
-    assert abs(abs(level[0]) - TRUE.roll_deg) < 0.5
-    assert own[1] >= 40  # LSD finds each bright bar's two sides
-
-
-@pytest.mark.parametrize("start_roll", [0.0, 6.0])
-def test_refine_turns_a_wrong_roll_onto_the_true_line(
-    verticals: ModuleType, start_roll: float
-) -> None:
-    segments = verticals.find_segments(scene(TRUE))
-    truth = horizon_from_pose(TRUE, K, WIDTH, HEIGHT)
-    start = horizon_from_pose(Pose(start_roll, TRUE.pitch_deg), K, WIDTH, HEIGHT)
-    turned = verticals.refine(start, K, segments)
-    assert max_horizon_error(start, truth) > 0.05
-    assert max_horizon_error(turned, truth) < 0.004
-
-
-def test_too_few_edges_change_nothing(verticals: ModuleType) -> None:
-    segments = verticals.find_segments(scene(TRUE, count=1))
-    start = horizon_from_pose(Pose(0.0, 2.0), K, WIDTH, HEIGHT)
-    assert verticals.residual_roll(segments, Pose(0.0, 2.0).up(), K.matrix()) is None
-    turned = verticals.refine(start, K, segments)
-    assert turned.y_left == pytest.approx(start.y_left) and turned.y_right == pytest.approx(
-        start.y_right
-    )
 
 
 def test_agreement_end_to_end(verticals: ModuleType, tmp_path: Path) -> None:
