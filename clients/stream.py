@@ -69,6 +69,8 @@ def calibration_option(args: argparse.Namespace) -> dict[str, Any] | None:
         option["time_constant_frames"] = args.calibration_time_constant
     if args.mount is not None:
         option["mount"] = args.mount
+    if args.no_edges:
+        option["edges"] = False
     return option or None
 
 
@@ -155,6 +157,12 @@ def build_parser() -> argparse.ArgumentParser:
         type=float,
         metavar="FRAMES",
         help="the mount estimate's memory in frames (default: the service's)",
+    )
+    parser.add_argument(
+        "--no-edges",
+        action="store_true",
+        help="the mount estimate learns from the network's lines alone, not turned by the frame's "
+        "near-vertical edges (saves the service 3-15 ms of decode-pool time per frame)",
     )
     parser.add_argument(
         "--mount",

@@ -15,6 +15,9 @@ maximum horizon error ``L_e`` of :func:`horizon.geometry.max_horizon_error` ther
                      the service's default intrinsics ``Intrinsics.default_for(W, H)``); on in
                      ``horizon evaluate`` (``--no-calibration``: off), and the frames until the
                      mount's sd is under 0.5 degrees per sequence;
+``model_calibrated_edges`` the same with each line first turned about the optical axis until the
+                     frame's near-vertical edges agree with it (:func:`horizon.edges.refine`), as a
+                     stream with ``calibration.edges`` on computes it (``--no-edges``: off);
 ``single``           the single-frame twin (``--single``), and ``single_smoothed``;
 ``training_mean``    the mean training horizon (:class:`horizon.baselines.TrainingMean`);
 ``mount_prior``      a level horizon through the principal point;
@@ -72,6 +75,7 @@ METHOD_LABELS = {
     "model": "{name}",
     "model_smoothed": "{name} + smoothing (α={alpha:g})",
     "model_calibrated": "{name} + calibration (mount τ={tau:g} frames)",
+    "model_calibrated_edges": "{name} + edges + calibration (mount τ={tau:g} frames)",
     "single": "{single}",
     "single_smoothed": "{single} + smoothing (α={alpha:g})",
     "training_mean": "training mean",
@@ -259,6 +263,28 @@ def calibrated_result(
     return result, settle
 
 
+def edge_turned(raw: MethodResult, sequences: Sequence[EvalSequence]) -> MethodResult:
+    """The raw lines each turned by its frame's near-vertical edges (:func:`horizon.edges.refine`,
+    the service's default intrinsics), as the service's ``calibration.edges`` measures them."""
+    import cv2
+
+    from horizon.edges import find_segments, refine
+
+    result = MethodResult()
+    for sequence in sequences:
+        turned = []
+        for line, label in zip(raw.horizons[sequence.name], sequence.labels, strict=True):
+            path = sequence.folder / label.image
+            grey = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+            if grey is None:
+                raise EvaluationError(f"{path}: cannot read the image")
+            image: npt.NDArray[np.uint8] = np.asarray(grey, dtype=np.uint8)
+            k = Intrinsics.default_for(line.width, line.height)
+            turned.append(refine(line, k, find_segments(image)).horizon)
+        result.horizons[sequence.name] = turned
+    return result
+
+
 # -- the run ----------------------------------------------------------------------------------------
 def _baseline(
     sequences: Sequence[EvalSequence], predict: Callable[[FrameLabel, EvalSequence], Horizon]
@@ -297,6 +323,7 @@ def evaluate_methods(
     compare: dict[str, Predictor] | None = None,
     smoothing: float = DEFAULT_SMOOTHING,
     calibration: CalibrationParams | None = None,
+    edges: bool = False,
 ) -> dict[str, Any]:
     """Run the model and every baseline on ``data`` and write the outputs into ``out``.
 
@@ -314,6 +341,7 @@ def evaluate_methods(
         compare: further models by display name, each a row ``compare:NAME`` (unsmoothed).
         smoothing: alpha of the smoothed rows (:func:`horizon.smoothing.exponential_smoothing`).
         calibration: the mount estimator of the ``model_calibrated`` row (None: no such row).
+        edges: with ``calibration``, also the ``model_calibrated_edges`` row.
 
     Returns:
         The ``metrics.json`` document.
@@ -332,10 +360,15 @@ def evaluate_methods(
             single, data, smoothing, cache_dir=cache
         )
     settle: dict[str, int | None] = {}
+    settle_edges: dict[str, int | None] = {}
     if calibration is not None:
         results["model_calibrated"], settle = calibrated_result(
             results["model"], sequences, calibration
         )
+        if edges:
+            results["model_calibrated_edges"], settle_edges = calibrated_result(
+                edge_turned(results["model"], sequences), sequences, calibration
+            )
     for other_name, other in (compare or {}).items():
         results[f"compare:{other_name}"], _, timing[other_name] = _predict_model(
             other, data, None, cache_dir=cache
@@ -374,7 +407,11 @@ def evaluate_methods(
         "smoothing": "exponential, warm-started (horizon.smoothing.exponential_smoothing)",
         "calibration": None
         if calibration is None
-        else {"params": asdict(calibration), "settle_frames": settle},
+        else {
+            "params": asdict(calibration),
+            "settle_frames": settle,
+            **({"settle_frames_edges": settle_edges} if edges else {}),
+        },
         "vp_failures": vp_failures,
         "ms_per_frame": timing,
         "labels": labels,
@@ -431,6 +468,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         calibration=None
         if args.no_calibration
         else CalibrationParams(time_constant_frames=args.calibration_time_constant),
+        edges=not args.no_edges,
     )
 
 
@@ -538,7 +576,15 @@ def _write_plots(
     plot_cumulative_histogram(errors, out / "cumulative.png")
     shown = [
         k
-        for k in ("model", "model_smoothed", "model_calibrated", "single", "mount_prior", "vp")
+        for k in (
+            "model",
+            "model_smoothed",
+            "model_calibrated",
+            "model_calibrated_edges",
+            "single",
+            "mount_prior",
+            "vp",
+        )
         if k in results
     ]
     for index, sequence in enumerate(_spread(sequences, max_plots)):
@@ -617,6 +663,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--no-calibration",
         action="store_true",
         help="leave out the calibrated row (the service's per-stream mount estimate)",
+    )
+    parser.add_argument(
+        "--no-edges",
+        action="store_true",
+        help="leave out the calibrated row with edges (lines turned by the frame's near-vertical "
+        "edges before the mount estimate, horizon.edges)",
     )
     parser.add_argument(
         "--calibration-time-constant",

@@ -33,6 +33,7 @@ def apply_calibration_option(stream: StreamState, option: CalibrationOption) -> 
         enabled=option.enabled,
         time_constant_frames=option.time_constant_frames,
         mount=None if option.mount is None else option.mount.to_prior(),
+        edges=option.edges,
     )
 
 
@@ -41,7 +42,9 @@ def calibration_config(stream: StreamState) -> CalibrationConfigModel:
     if stream.calibration is None:
         return CalibrationConfigModel(enabled=False)
     return CalibrationConfigModel(
-        enabled=True, time_constant_frames=stream.calibration.params.time_constant_frames
+        enabled=True,
+        time_constant_frames=stream.calibration.params.time_constant_frames,
+        edges=stream.edges,
     )
 
 

@@ -234,24 +234,34 @@ class Engine:
         return self.input_shape.fit_for_frame(width, height, shape)
 
     def prepare(
-        self, rgb: UInt8Image, reduce: bool = True, shape: Shape | None = None
+        self,
+        rgb: UInt8Image,
+        reduce: bool = True,
+        shape: Shape | None = None,
+        edges: bool = False,
     ) -> PreparedFrame:
         """Fit a decoded RGB ``(H, W, 3)`` frame to the model input (see :mod:`service.framing`);
-        ``shape`` as in :meth:`fit_for`."""
+        ``shape`` as in :meth:`fit_for`; ``edges``: also find its line segments."""
         height, width = rgb.shape[:2]
-        return prepare_rgb(rgb, self.fit_for(width, height, shape), self.metadata.pad_value, reduce)
+        fit = self.fit_for(width, height, shape)
+        return prepare_rgb(rgb, fit, self.metadata.pad_value, reduce, edges)
 
     def prepare_encoded(
-        self, data: bytes, header: ImageHeader, reduce: bool = True, shape: Shape | None = None
+        self,
+        data: bytes,
+        header: ImageHeader,
+        reduce: bool = True,
+        shape: Shape | None = None,
+        edges: bool = False,
     ) -> PreparedFrame:
         """Decode an encoded frame (at reduced scale where the fit shrinks it) and fit it;
-        ``shape`` as in :meth:`fit_for`.
+        ``shape`` as in :meth:`fit_for`; ``edges``: also find its line segments.
 
         Raises:
             BadImage: the bytes do not decode, or decode to another size than the header's.
         """
         fit = self.fit_for(header.width, header.height, shape)
-        return prepare_encoded(data, header, fit, self.metadata.pad_value, reduce)
+        return prepare_encoded(data, header, fit, self.metadata.pad_value, reduce, edges)
 
     def run(
         self, images: Sequence[UInt8Image], states: Sequence[RecurrentState]

@@ -32,6 +32,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from horizon.edges import DETECT_WIDTH, Segments, find_segments
 from horizon.geometry import ImageFit
 from horizon.imaging import apply_fit
 from service.images import ImageHeader, decode_bgr
@@ -50,6 +51,8 @@ class PreparedFrame:
         fit: how the *sent* image maps into ``image`` (see :class:`horizon.geometry.ImageFit`).
         width, height: size of the image that was sent, pixels.
         reduction: the integer factor the frame was reduced by before the resample (1: none).
+        segments: the sent image's line segments in its pixels (:mod:`horizon.edges`), when asked
+            for; None otherwise.
     """
 
     image: UInt8Image
@@ -57,11 +60,31 @@ class PreparedFrame:
     width: int
     height: int
     reduction: int = 1
+    segments: Segments | None = None
 
     @property
     def input_size(self) -> tuple[int, int]:
         """The model input ``(width, height)`` the frame was fitted to."""
         return int(self.image.shape[1]), int(self.image.shape[0])
+
+
+def segments_of(image: UInt8Image, reduction: int = 1) -> Segments:
+    """Line segments of a decoded frame (any channel order), in the pixels of the frame as sent
+    when ``image`` was decoded ``reduction`` times smaller."""
+    found = find_segments(image)
+    if reduction == 1:
+        return found
+    # pixel centres: x_sent + 0.5 = (x_reduced + 0.5) * reduction
+    return Segments((found.a + 0.5) * reduction - 0.5, (found.b + 0.5) * reduction - 0.5)
+
+
+def edge_reduction(width: int) -> int:
+    """The largest ``k`` in 1, 2, 4, 8 that keeps a frame ``width`` wide at least
+    :data:`horizon.edges.DETECT_WIDTH` wide, so its edges are found at the detector's width."""
+    for k in REDUCTIONS:
+        if width // k >= DETECT_WIDTH:
+            return k
+    return 1
 
 
 def reduction_for(fit: ImageFit) -> int:
@@ -148,28 +171,44 @@ def fit_pixels(image: UInt8Image, fit: ImageFit, pad_value: int, reduce: bool = 
 
 
 def prepare_rgb(
-    rgb: UInt8Image, fit: ImageFit, pad_value: int, reduce: bool = True
+    rgb: UInt8Image, fit: ImageFit, pad_value: int, reduce: bool = True, edges: bool = False
 ) -> PreparedFrame:
-    """Fit a decoded RGB ``(H, W, 3)`` frame to the model input."""
+    """Fit a decoded RGB ``(H, W, 3)`` frame to the model input (and find its segments when
+    ``edges``)."""
     height, width = rgb.shape[:2]
     k = reduction_for(fit) if reduce else 1
     fitted = fit_pixels(rgb, fit, pad_value, reduce)
-    return PreparedFrame(np.ascontiguousarray(fitted), fit, width, height, k)
+    segments = segments_of(rgb) if edges else None
+    return PreparedFrame(np.ascontiguousarray(fitted), fit, width, height, k, segments)
 
 
 def prepare_encoded(
-    data: bytes, header: ImageHeader, fit: ImageFit, pad_value: int, reduce: bool = True
+    data: bytes,
+    header: ImageHeader,
+    fit: ImageFit,
+    pad_value: int,
+    reduce: bool = True,
+    edges: bool = False,
 ) -> PreparedFrame:
     """Decode (at reduced scale where it pays) and fit an encoded frame; ``fit`` is the sent size's.
+    With ``edges``, also the frame's line segments (from the image as decoded).
 
     Raises:
         BadImage: the bytes do not decode, or decode to another size than the header's.
     """
     k = reduction_for(fit) if reduce else 1
+    if edges:  # the edges need the frame at least DETECT_WIDTH wide
+        k = min(k, edge_reduction(header.width))
+    segments = None
     if k > 1 and header.format == "jpeg":
-        fitted = warp_reduced(decode_bgr(data, header, reduction=k), fit, k, pad_value)
+        reduced = decode_bgr(data, header, reduction=k)
+        fitted = warp_reduced(reduced, fit, k, pad_value)
+        if edges:
+            segments = segments_of(reduced, k)
     else:
         bgr = decode_bgr(data, header)
         fitted = fit_pixels(bgr, fit, pad_value, reduce)
+        if edges:
+            segments = segments_of(bgr)
     rgb = np.ascontiguousarray(cv2.cvtColor(fitted, cv2.COLOR_BGR2RGB), dtype=np.uint8)
-    return PreparedFrame(rgb, fit, header.width, header.height, k)
+    return PreparedFrame(rgb, fit, header.width, header.height, k, segments)

@@ -78,13 +78,15 @@ class MountModel(BaseModel):
 
 class CalibrationOption(BaseModel):
     """``calibration`` of ``start``/``config``: on or off, the mount's time constant (frames), a
-    known mount to start from (restarts the estimate)."""
+    known mount to start from (restarts the estimate), and whether the image's near-vertical edges
+    turn each frame's line before the mount learns from it (:mod:`horizon.edges`)."""
 
     model_config = ConfigDict(extra="forbid")
 
     enabled: bool | None = None
     time_constant_frames: Annotated[float, Field(ge=1.0, le=1e6, allow_inf_nan=False)] | None = None
     mount: MountModel | None = None
+    edges: bool | None = None
 
 
 class StartMessage(BaseModel):
@@ -247,6 +249,7 @@ class HorizonMessage(BaseModel):
     smoothed: HorizonModel
     calibrated: HorizonModel | None = None
     mount: MountEstimateModel | None = None
+    edges: int | None = None
     pose: PoseModel
     latency_ms: float
     timings_ms: TimingsModel | None = None
@@ -264,6 +267,7 @@ class CalibrationConfigModel(BaseModel):
 
     enabled: bool
     time_constant_frames: float | None = None
+    edges: bool | None = None
 
 
 class ConfiguredMessage(BaseModel):
@@ -335,6 +339,7 @@ def horizon_message(
         smoothed=HorizonModel.of(estimate.smoothed),
         calibrated=None if estimate.calibrated is None else HorizonModel.of(estimate.calibrated),
         mount=None if estimate.mount is None else MountEstimateModel.of(estimate.mount),
+        edges=estimate.edges,
         pose=pose_model(estimate),
         latency_ms=latency_ms,
         timings_ms=timings_ms,

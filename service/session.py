@@ -185,6 +185,7 @@ class StreamSession:
                 drop_policy=settings.drop_policy,
                 calibration=settings.calibration_params() if settings.calibration else None,
                 calibration_defaults=settings.calibration_params(),
+                edges=settings.calibration_edges,
             )
 
         stream_id = start.stream_id if start else None
@@ -255,11 +256,11 @@ class StreamSession:
         engine, header, data = self.context.engine, item.header, item.data
         if header is None:
             raise RuntimeError(f"frame {item.frame} has no header to decode")
-        reduce = self.settings.decode_reduced
+        reduce, edges = self.settings.decode_reduced, self.require_stream().uses_edges
         return asyncio.ensure_future(
             loop.run_in_executor(
                 self.context.decode_pool,
-                lambda: engine.prepare_encoded(data, header, reduce, shape),
+                lambda: engine.prepare_encoded(data, header, reduce, shape, edges),
             )
         )
 
@@ -305,8 +306,10 @@ class StreamSession:
             prepared = await item.decoded
             # A content-shaped stream's frame decoded ahead before the stream's shape was
             # committed (or before a reset) is fitted again into the shape it runs at now.
+            # So is one decoded ahead without its segments before its stream turned edges on.
             shape = stream.input_shape
-            if prepared.fit != self.context.engine.fit_for(prepared.width, prepared.height, shape):
+            fit = self.context.engine.fit_for(prepared.width, prepared.height, shape)
+            if prepared.fit != fit or (stream.uses_edges and prepared.segments is None):
                 prepared = await self._decode(item, shape)
         except ImageError as exc:
             self.consecutive_errors += 1
@@ -319,7 +322,7 @@ class StreamSession:
         )
         stepped_at = time.perf_counter()
         try:
-            estimate = stream.observe(item.frame, prepared.fit, result)
+            estimate = stream.observe(item.frame, prepared.fit, result, prepared.segments)
         except GeometryError as exc:
             self.consecutive_errors += 1
             await self.error("model_error", f"the model's output is unusable: {exc}", item.frame)

@@ -80,6 +80,12 @@ class Settings(BaseSettings):
         description="learn each stream's camera mount online and answer a calibrated line "
         "(horizon.calibration; a stream's start/config may turn it off)",
     )
+    calibration_edges: bool = Field(
+        default=True,
+        description="turn each frame's line by the image's near-vertical edges before the mount "
+        "estimate learns from it (horizon.edges; about 3-15 ms of the decode pool per frame; a "
+        "stream's start/config may turn it off)",
+    )
     calibration_time_constant_frames: float = Field(
         default=CalibrationParams().time_constant_frames,
         ge=1.0,

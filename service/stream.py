@@ -23,6 +23,11 @@ Definitions (conventions of :mod:`horizon.geometry`):
   the frames it rests on, ``calibrating``/``calibrated``) is reported with each answer. ``reset``
   returns it to its start point (a client-given mount, or level with a wide sd); a resumed stream
   keeps it; a frame that fails anywhere leaves it as it was.
+* **Edges** (``calibration.edges``, on by default with calibration): the estimator is fed the raw
+  line turned about the optical axis until the frame's near-vertical edges agree with it
+  (:func:`horizon.edges.refine`, segments found on the decode pool), not the raw line itself; a
+  frame with too few edges feeds the raw line. Answers carry ``edges``: the segments the frame's
+  measurement rested on (0: too few). The raw and smoothed lines stay the network's.
 * **Input shape** (content-shaped models only, :class:`horizon.imaging.InputShape`): a stream has
   no shape until its first answered frame; that frame runs at its own choice
   (``InputShape.choose(W, H)``, a stretch filling the input) from a zero state of that shape, and
@@ -53,6 +58,7 @@ from horizon.calibration import (
     calibrated_line,
     step,
 )
+from horizon.edges import Segments, refine
 from horizon.geometry import (
     FloatArray,
     GeometryError,
@@ -90,6 +96,8 @@ class HorizonEstimate:
         mount: the mount estimate after this frame (None when calibration is off).
         input_size: the model input ``(width, height)`` the frame ran at (content-shaped models
             only; None for a fixed-shape model).
+        edges: the near-vertical segments the mount's measurement rested on (0: too few, the raw
+            line was fed); None when calibration or edges are off.
     """
 
     frame: int
@@ -103,6 +111,7 @@ class HorizonEstimate:
     calibrated: Horizon | None = None
     mount: CalibratedPose | None = None
     input_size: Shape | None = None
+    edges: int | None = None
 
 
 class StreamState:
@@ -121,6 +130,8 @@ class StreamState:
             ``calibration`` is None (default: ``calibration``, else :class:`CalibrationParams`).
         zero_state_at: for a content-shaped model, the zero state at an input shape
             (:meth:`Engine.zero_state`); None for a fixed-shape model.
+        edges: turn each frame's line by its near-vertical edges before the mount estimate
+            learns from it (used while calibration is on).
     """
 
     def __init__(
@@ -135,6 +146,7 @@ class StreamState:
         mount: MountPrior | None = None,
         calibration_defaults: CalibrationParams | None = None,
         zero_state_at: Callable[[Shape], RecurrentState] | None = None,
+        edges: bool = True,
     ) -> None:
         self.stream_id = stream_id
         self.resume_token = resume_token
@@ -153,6 +165,7 @@ class StreamState:
         self.calibration: CalibrationState | None = (
             None if calibration is None else CalibrationState.start(calibration, mount)
         )
+        self.edges = edges
         self._zero_state_at = zero_state_at
         self.input_shape: Shape | None = None  # committed with the first answered frame
 
@@ -169,6 +182,11 @@ class StreamState:
             zero_state_at=engine.zero_state if engine.content_shaped else None,
             **kwargs,
         )
+
+    @property
+    def uses_edges(self) -> bool:
+        """True when the stream's frames need their segments (edges on, calibration on)."""
+        return self.edges and self.calibration is not None
 
     @property
     def content_shaped(self) -> bool:
@@ -211,21 +229,25 @@ class StreamState:
         enabled: bool | None = None,
         time_constant_frames: float | None = None,
         mount: MountPrior | None = None,
+        edges: bool | None = None,
     ) -> None:
         """Turn calibration on (``enabled=True``, from its start point) or off, change its time
-        constant (the learnt mount is kept) or start it again from a known ``mount``; None leaves
-        a part as it is, and a stream with calibration off stays off unless ``enabled`` is True.
+        constant (the learnt mount is kept), start it again from a known ``mount`` or turn its
+        edges on or off; None leaves a part as it is, and a stream with calibration off stays off
+        unless ``enabled`` is True.
 
         Raises:
             CalibrationError: a time constant below 1 frame.
         """
-        if enabled is False or (self.calibration is None and not enabled):
-            self.calibration = None
-            return
         current = self.calibration
         params = current.params if current is not None else self.calibration_defaults
-        if time_constant_frames is not None:
+        if time_constant_frames is not None:  # raises before anything changes
             params = replace(params, time_constant_frames=float(time_constant_frames))
+        if edges is not None:
+            self.edges = edges
+        if enabled is False or (current is None and not enabled):
+            self.calibration = None
+            return
         if current is None or mount is not None:
             self.calibration = CalibrationState.start(params, mount)
         else:
@@ -250,7 +272,13 @@ class StreamState:
         return self.intrinsics or Intrinsics.default_for(width, height)
 
     # -- the estimator ----------------------------------------------------------------------------
-    def observe(self, frame: int, fit: ImageFit, result: StepResult) -> HorizonEstimate:
+    def observe(
+        self,
+        frame: int,
+        fit: ImageFit,
+        result: StepResult,
+        segments: Segments | None = None,
+    ) -> HorizonEstimate:
         """Fold one model step into the stream and return the frame's answer.
 
         Nothing changes when this raises, so a bad output leaves the stream as it was. A
@@ -261,6 +289,8 @@ class StreamState:
             fit: how the sent image was fitted to the model input.
             result: the model's output for the fitted image with :meth:`state_for` its shape as
                 state.
+            segments: the sent image's line segments (:func:`horizon.edges.find_segments`, in
+                its pixels), used when :attr:`uses_edges`; None feeds the raw line.
 
         Raises:
             GeometryError: the model's output is not finite or gives a vertical line.
@@ -284,9 +314,13 @@ class StreamState:
         for array in result.state:
             if not np.all(np.isfinite(array)):
                 raise GeometryError("the model returned a non-finite recurrent state")
-        calibration, mount, calibrated = self.calibration, None, None
+        calibration, mount, calibrated, edges = self.calibration, None, None, None
         if calibration is not None:
-            measured = Pose.from_up(up_from_horizon(raw, intrinsics))
+            line = raw
+            if self.edges and segments is not None:
+                turn = refine(raw, intrinsics, segments)
+                line, edges = turn.horizon, turn.segments
+            measured = Pose.from_up(up_from_horizon(line, intrinsics))
             try:
                 calibration, mount = step(calibration, measured.roll_deg, measured.pitch_deg)
             except CalibrationError as exc:
@@ -314,6 +348,7 @@ class StreamState:
             calibrated,
             mount,
             input_size,
+            edges,
         )
 
 
@@ -332,7 +367,7 @@ def process_frame(engine: Engine, stream: StreamState, rgb: UInt8Image) -> Horiz
             f"{engine.path} is content-shaped: make the stream with StreamState.for_engine(engine, "
             "...) (or pass zero_state_at=engine.zero_state)"
         )
-    prepared = engine.prepare(rgb, shape=stream.input_shape)
+    prepared = engine.prepare(rgb, shape=stream.input_shape, edges=stream.uses_edges)
     frame = stream.next_frame()
     (result,) = engine.run([prepared.image], [stream.state_for(prepared.input_size)])
-    return stream.observe(frame, prepared.fit, result)
+    return stream.observe(frame, prepared.fit, result, prepared.segments)

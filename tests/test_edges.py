@@ -6,6 +6,7 @@ frame reduced for the detector gives its segments in the frame's own pixels."""
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -13,6 +14,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from horizon.calibration import CalibrationParams
+from horizon.data.labels import FrameLabel, write_labels
 from horizon.edges import (
     Segments,
     deviations,
@@ -136,3 +139,69 @@ def test_segments_reject_mismatched_ends() -> None:
         Segments(np.zeros((3, 2)), np.zeros((2, 2)))
     with pytest.raises(ValueError, match="image"):
         find_segments(np.zeros((2, 2, 2, 2), np.uint8))
+
+
+def _write_drawn_dataset(root: Path, pose: Pose, frames: int) -> Path:
+    folder = root / "drawn"
+    folder.mkdir(parents=True)
+    labels = []
+    for t in range(frames):
+        cv2.imwrite(str(folder / f"{t:03d}.png"), scene(pose, seed=t))
+        labels.append(
+            FrameLabel.from_geometry(
+                f"{t:03d}.png",
+                horizon_from_pose(pose, K, WIDTH, HEIGHT),
+                K,
+                -pose.up(),
+                sequence="drawn",
+                frame=t,
+                source="test",
+            )
+        )
+    write_labels(folder, labels)
+    return root
+
+
+def test_evaluate_gains_an_edges_row_that_reads_the_roll_the_network_misses(
+    tmp_path: Path,
+) -> None:
+    from test_evaluation import ConstantPredictor, _write_pitch_dataset
+
+    from horizon import evaluation
+
+    # A level centre line on frames of a camera rolled by 4 degrees: the edges turn it
+    drawn = _write_drawn_dataset(tmp_path / "drawn", Pose(4.0, 0.0), frames=6)
+    doc = evaluation.evaluate_methods(
+        str(drawn),
+        ConstantPredictor(),
+        tmp_path / "out",
+        max_plots=0,
+        calibration=CalibrationParams(),
+        edges=True,
+    )
+    plain, edges = doc["methods"]["model_calibrated"], doc["methods"]["model_calibrated_edges"]
+    tilt = abs(plain["bias_right"] - plain["bias_left"])
+    assert tilt > 0.1  # 640 * tan(4 deg) / 240
+    assert abs(edges["bias_right"] - edges["bias_left"]) < 0.25 * tilt
+    assert edges["mse"] < 0.25 * plain["mse"]
+    assert "edges + calibration" in (tmp_path / "out" / "table.md").read_text()
+    assert set(doc["calibration"]["settle_frames_edges"]) == set(
+        doc["calibration"]["settle_frames"]
+    )
+
+    # Frames with no edges (noise): the edges row is the calibrated row; --no-edges drops it
+    noise = _write_pitch_dataset(tmp_path / "noise", [[2.0] * 4])
+    doc = evaluation.evaluate_methods(
+        str(noise),
+        ConstantPredictor(),
+        tmp_path / "o2",
+        max_plots=0,
+        calibration=CalibrationParams(),
+        edges=True,
+    )
+    assert doc["methods"]["model_calibrated_edges"]["mse"] == pytest.approx(
+        doc["methods"]["model_calibrated"]["mse"], rel=1e-9
+    )
+    parse = evaluation.build_parser().parse_args
+    base = ["--model", "m.onnx", "--data", "d", "--out", "o"]
+    assert not parse(base).no_edges and parse([*base, "--no-edges"]).no_edges

@@ -36,7 +36,9 @@ from service.stream import StreamState, process_frame
 
 def test_the_stream_feeds_the_raw_line_to_the_estimator(toy_models: dict[str, Path]) -> None:
     engine = Engine(toy_models["temporal"])
-    stream = StreamState("s", "t", engine.zero_state(), calibration=CalibrationParams())
+    stream = StreamState(
+        "s", "t", engine.zero_state(), calibration=CalibrationParams(), edges=False
+    )  # with edges on, the turned line (test_service_edges.py)
     frames, _ = png_frames(5, 320, 240, seed=40)
     state = CalibrationState.start()
     k = Intrinsics.default_for(320, 240)
@@ -143,7 +145,11 @@ def test_calibration_over_real_sockets(toy_models: dict[str, Path]) -> None:
     expected = [process_frame(engine, stream, rgb).mount for rgb in frames[:3]]
     assert expected[2] is not None
     assert third["mount"]["roll_deg"] == pytest.approx(expected[2].mount_roll_deg, abs=1e-9)
-    assert configured["calibration"] == {"enabled": True, "time_constant_frames": 80.0}
+    assert configured["calibration"] == {
+        "enabled": True,
+        "time_constant_frames": 80.0,
+        "edges": True,
+    }
     assert fourth["mount"]["frames"] == 1
     assert abs(fourth["mount"]["roll_deg"] - 1.5) < 1.0  # a confident start moves little
     assert configured_off["calibration"] == {"enabled": False}

@@ -1,10 +1,13 @@
-"""Stream labelled sequences through the service's own per-frame path and score its three lines.
+"""Stream labelled sequences through the service's own per-frame path and score its lines.
 
 Each sequence runs through a fresh :class:`service.stream.StreamState` (the served model
 ``models/default.onnx`` by default, the service's default smoothing and calibration) exactly as a
 websocket stream would (:func:`service.stream.process_frame`; PNG frames decode losslessly), and the
 raw, smoothed and calibrated lines are scored against the labels: AUC, A_TV, mean border bias, and
-the frames until the mount's sd is under 0.5 degrees. ``--intrinsics labels`` sends each sequence's
+the frames until the mount's sd is under 0.5 degrees. The stream runs with ``calibration.edges`` on
+(the service's default): its calibrated line is ``calibrated+edges``; ``calibrated`` is the mount
+estimator of the same stream's raw lines without edges, stepped beside it exactly as a stream with
+edges off steps it. ``--intrinsics labels`` sends each sequence's
 own K (a client that knows its camera); the default is the service's default intrinsics. A
 content-shaped model works too: each sequence's stream chooses its input shape at its first frame,
 as the service's does (:meth:`service.stream.StreamState.for_engine`), and the row says which.
@@ -23,9 +26,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from horizon.calibration import CalibrationParams
+from horizon.calibration import CalibrationParams, CalibrationState, calibrated_line, step
 from horizon.data.labels import read_labels
-from horizon.geometry import max_horizon_error
+from horizon.geometry import Pose, max_horizon_error, up_from_horizon
 from horizon.metrics import average_total_variation, horizon_auc
 from service.engine import Engine
 from service.stream import StreamState, process_frame
@@ -39,7 +42,12 @@ def sequences(dataset: Path) -> list[Path]:
 
 
 def score(dataset: Path, engine: Engine, own_intrinsics: bool) -> dict[str, object]:
-    errors: dict[str, list[list[float]]] = {"raw": [], "smoothed": [], "calibrated": []}
+    errors: dict[str, list[list[float]]] = {
+        "raw": [],
+        "smoothed": [],
+        "calibrated": [],
+        "calibrated+edges": [],
+    }
     bias: dict[str, list[float]] = {name: [] for name in errors}
     settle: list[int | None] = []
     input_sizes: list[tuple[int, int]] = []  # content-shaped models: each sequence's input shape
@@ -49,6 +57,7 @@ def score(dataset: Path, engine: Engine, own_intrinsics: bool) -> dict[str, obje
         if own_intrinsics:
             stream.configure(intrinsics=labels[0].intrinsics)
         per: dict[str, list[float]] = {name: [] for name in errors}
+        plain = CalibrationState.start(CalibrationParams())
         settled = None
         for index, label in enumerate(labels):
             bgr = cv2.imread(str(folder / label.image), cv2.IMREAD_COLOR)
@@ -58,13 +67,18 @@ def score(dataset: Path, engine: Engine, own_intrinsics: bool) -> dict[str, obje
             estimate = process_frame(engine, stream, rgb)
             mount = estimate.mount
             assert mount is not None and estimate.calibrated is not None
+            k = estimate.intrinsics
+            measured = Pose.from_up(up_from_horizon(estimate.raw, k))
+            plain, plain_pose = step(plain, measured.roll_deg, measured.pitch_deg)
+            plain_line = calibrated_line(plain_pose, k, estimate.width, estimate.height)
             if settled is None and max(mount.mount_roll_sd_deg, mount.mount_pitch_sd_deg) < 0.5:
                 settled = index + 1
             truth = label.horizon
             for name, line in (
                 ("raw", estimate.raw),
                 ("smoothed", estimate.smoothed),
-                ("calibrated", estimate.calibrated),
+                ("calibrated", plain_line),
+                ("calibrated+edges", estimate.calibrated),
             ):
                 per[name].append(max_horizon_error(line, truth))
                 bias[name].append(
@@ -96,7 +110,7 @@ def main() -> None:
         row = score(dataset, engine, args.intrinsics == "labels")
         cells = "  ".join(
             f"{m} {row[m]['auc']:.2f}/{row[m]['atv']:.2f}/{row[m]['bias_px']:+.2f}"  # type: ignore[index]
-            for m in ("raw", "smoothed", "calibrated")
+            for m in ("raw", "smoothed", "calibrated", "calibrated+edges")
         )
         settled = [f for f in row["settle_frames"] if f is not None]  # type: ignore[attr-defined]
         span = f"{min(settled)}-{max(settled)}" if settled else "never"
