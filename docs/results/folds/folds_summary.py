@@ -26,6 +26,12 @@ NAMES = {
     "single": "served twin",
     "compare:default": "served default",
 }
+# the recipe's lines as the service's mount estimator answers them (horizon evaluate's rows):
+# scored as variants of the recipe, since the service adds them to any model
+SERVICE_ROWS = {
+    "model_calibrated": " + calibration",
+    "model_calibrated_edges": " + edges + calibration",
+}
 TIE_POINTS = 0.5
 REMOUNT_GAP_POINTS = 5.0
 
@@ -38,7 +44,8 @@ class Score:
 
 
 def read_fold(folder: Path) -> dict[str, dict[str, Score]]:
-    """``{set: {row: Score}}`` for one fold's folder; a recipe's row is named by the recipe."""
+    """``{set: {row: Score}}`` for one fold's folder; a recipe's row is named by the recipe, its
+    calibrated rows by the recipe and what the service adds."""
     out: dict[str, dict[str, Score]] = {}
     for name in SETS:
         path = folder / name / "metrics.json"
@@ -46,11 +53,14 @@ def read_fold(folder: Path) -> dict[str, dict[str, Score]]:
             raise SystemExit(f"folds_summary: {path} is missing; run evaluate_folds.sh first")
         metrics = json.loads(path.read_text())
         rows: dict[str, Score] = {}
+        model = metrics["labels"]["model"]
         for key, values in metrics["methods"].items():
-            if key.endswith(("_smoothed", "_calibrated")):
+            if key.endswith("_smoothed"):
                 continue
             if key == "model":
-                row = metrics["labels"]["model"]
+                row = model
+            elif key in SERVICE_ROWS:
+                row = f"{model}{SERVICE_ROWS[key]}"
             elif key.startswith("compare:") and key not in NAMES:
                 row = key[len("compare:") :]
             else:
