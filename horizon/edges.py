@@ -42,6 +42,11 @@ MIN_LENGTH = 15.0
 """Shortest segment kept, in pixels of the image the detector ran on."""
 MIN_SEGMENTS = 5
 """Fewer segments in the window than this leave a line as it is."""
+LSD_SCALE = 0.5
+"""LSD's own Gaussian down-sampling of the image it is given. Chosen from OpenCV's default 0.8
+and 0.5 on the four validation video sets through the service's path (calibrated + edges AUC,
+0.8 / 0.5: 0013 85.64 / 83.84, 04 85.82 / 86.16, 0013 x8 77.20 / 77.14, 04 x12 72.74 / 73.54): the
+better worst set, a mean 0.2 lower, and a third of the detector's time (16 / 6 ms at 625x190)."""
 DETECT_WIDTH = 640
 """Wider frames are reduced (area average) to this width before the detector runs: LSD's cost grows
 with the pixels, and a 640-pixel frame keeps the long edges that carry the roll."""
@@ -87,10 +92,12 @@ def find_segments(
     image: npt.NDArray[np.uint8],
     min_length: float = MIN_LENGTH,
     detect_width: int = DETECT_WIDTH,
+    lsd_scale: float | None = None,
 ) -> Segments:
     """LSD segments of a grey ``(H, W)`` or colour ``(H, W, 3)`` image (the channel order hardly
     matters for edges), in the image's pixels; detected at most ``detect_width`` wide, and those
-    shorter than ``min_length`` pixels *there* dropped."""
+    shorter than ``min_length`` pixels *there* dropped; ``lsd_scale``: LSD's own down-sampling
+    (None: :data:`LSD_SCALE`)."""
     if image.ndim == 3:
         grey = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
     elif image.ndim == 2:
@@ -102,7 +109,10 @@ def find_segments(
         scale = detect_width / grey.shape[1]
         size = (detect_width, max(1, round(grey.shape[0] * scale)))
         grey = cv2.resize(grey, size, interpolation=cv2.INTER_AREA)
-    found = cv2.createLineSegmentDetector(cv2.LSD_REFINE_STD).detect(np.ascontiguousarray(grey))[0]
+    detector = cv2.createLineSegmentDetector(
+        cv2.LSD_REFINE_STD, LSD_SCALE if lsd_scale is None else lsd_scale
+    )
+    found = detector.detect(np.ascontiguousarray(grey))[0]
     if found is None:
         return Segments.empty()
     ends = found.reshape(-1, 4).astype(np.float64)

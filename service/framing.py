@@ -79,10 +79,11 @@ def segments_of(image: UInt8Image, reduction: int = 1) -> Segments:
 
 
 def edge_reduction(width: int) -> int:
-    """The largest ``k`` in 1, 2, 4, 8 that keeps a frame ``width`` wide at least
-    :data:`horizon.edges.DETECT_WIDTH` wide, so its edges are found at the detector's width."""
+    """The largest ``k`` in 1, 2, 4, 8 that keeps a frame ``width`` wide at least 90 % of
+    :data:`horizon.edges.DETECT_WIDTH` wide, so its edges are found at about the detector's width
+    (a 1242-pixel KITTI frame decodes at 621)."""
     for k in REDUCTIONS:
-        if width // k >= DETECT_WIDTH:
+        if width // k >= 0.9 * DETECT_WIDTH:
             return k
     return 1
 

@@ -23,6 +23,7 @@ from horizon.edges import find_segments, refine, residual_roll
 from horizon.geometry import Intrinsics, Pose, up_from_horizon
 from service.app import create_app
 from service.engine import Engine
+from service.framing import edge_reduction
 from service.images import ImageHeader
 from service.stream import StreamState, process_frame
 
@@ -92,6 +93,8 @@ def test_a_reduced_jpeg_decode_gives_segments_in_the_sent_pixels(
     assert found is not None and abs(found[0]) < 0.3
     assert engine.prepare_encoded(data, header, reduce=True).segments is None
     assert engine.prepare_encoded(data, header, reduce=True).reduction == 8
+    # KITTI's 1242 decodes at 621 (>= 90 % of 640), 1080p at 960, a small frame whole
+    assert [edge_reduction(w) for w in (1242, 1920, 2560, 500)] == [2, 2, 4, 1]
 
 
 def test_edges_over_real_sockets(toy_models: dict[str, Path]) -> None:

@@ -65,6 +65,8 @@ case $run in
       r7) stage="$R4 --model-option $(shape 320x96) pool=moment --ema 0.995";;
       # r8 (session 18): r6 at a 448x128 letterbox (r5's input, the input-size frontier)
       r8) stage="$R4 --model-option $(shape 448x128) pool=moment";;
+      # r8b (session 19): r8 with another seed (4), as r6b was to r6
+      r8b) stage="$R4 --model-option $(shape 448x128) pool=moment --seed 4";;
       *) echo "unknown recipe $recipe" >&2; exit 2;;
     esac
     stage="$stage --data $data --val $val";;

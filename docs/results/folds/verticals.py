@@ -31,12 +31,18 @@ import cv2
 import numpy as np
 
 from horizon.data.labels import FrameLabel, find_sequences, read_labels
-from horizon.edges import MIN_LENGTH, WINDOW_DEG, find_segments, refine, residual_roll
+from horizon.edges import MIN_LENGTH, WINDOW_DEG, Segments, find_segments, refine, residual_roll
 from horizon.geometry import Horizon, Intrinsics, Pose
 from horizon.metrics import horizon_auc
 
 
-def agreement(folders: list[Path], window_deg: float, min_length: float) -> list[str]:
+def segments_of(image: np.ndarray, min_length: float, lsd_scale: float) -> Segments:
+    return find_segments(image, min_length, lsd_scale=lsd_scale)
+
+
+def agreement(
+    folders: list[Path], window_deg: float, min_length: float, lsd_scale: float = 0.8
+) -> list[str]:
     """Markdown rows: per sequence, the frames with enough edges, the mean and sd of their residual
     roll against the labels, the same against a level camera, and the labelled roll."""
     rows = [
@@ -52,7 +58,7 @@ def agreement(folders: list[Path], window_deg: float, min_length: float) -> list
                 image = cv2.imread(str(sequence / label.image))
                 if image is None:
                     raise SystemExit(f"{sequence / label.image}: cannot read the image")
-                segments = find_segments(image, min_length)
+                segments = segments_of(image, min_length, lsd_scale)
                 found = residual_roll(segments, label.gravity, label.K, window_deg)
                 level = residual_roll(segments, (0.0, 1.0, 0.0), label.K, window_deg + 6.0)
                 if found is None or level is None:
@@ -70,7 +76,9 @@ def agreement(folders: list[Path], window_deg: float, min_length: float) -> list
     return rows
 
 
-def refined_auc(path: Path, methods: list[str], window_deg: float, min_length: float) -> list[str]:
+def refined_auc(
+    path: Path, methods: list[str], window_deg: float, min_length: float, lsd_scale: float = 0.8
+) -> list[str]:
     """Markdown rows: per method of a ``per_frame.csv``, AUC before and after :func:`refine`."""
     errors: dict[str, list[float]] = defaultdict(list)
     labels: dict[str, dict[int, FrameLabel]] = {}
@@ -82,7 +90,7 @@ def refined_auc(path: Path, methods: list[str], window_deg: float, min_length: f
             labels[folder] = {label.frame: label for label in read_labels(folder)}
         label = labels[folder][int(row["frame"])]
         image = cv2.imread(str(Path(folder) / label.image))
-        segments = find_segments(image, min_length)
+        segments = segments_of(image, min_length, lsd_scale)
         k = Intrinsics.from_matrix(label.K)
         size = (label.width, label.height)
         truth = Horizon(*size, float(row["true_y_left"]), float(row["true_y_right"]))
@@ -108,16 +116,29 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--methods", nargs="*", default=[])
     parser.add_argument("--window", type=float, default=WINDOW_DEG)
     parser.add_argument("--min-length", type=float, default=MIN_LENGTH)
+    parser.add_argument(
+        "--lsd-scale",
+        type=float,
+        default=0.8,
+        help="LSD's down-sampling (0.8, OpenCV's default, gave the folds README's numbers; the "
+        "service uses horizon.edges.LSD_SCALE)",
+    )
     args = parser.parse_args(argv)
     if args.folders:
-        print("\n".join(agreement(args.folders, args.window, args.min_length)), flush=True)
+        print(
+            "\n".join(agreement(args.folders, args.window, args.min_length, args.lsd_scale)),
+            flush=True,
+        )
     if args.refine:
         if not args.methods:
             parser.error("--refine needs --methods")
         print("| set | method | AUC | AUC, turned by the edges |\n|---|---|---|---|")
         for path in args.refine:
             print(
-                "\n".join(refined_auc(path, args.methods, args.window, args.min_length)), flush=True
+                "\n".join(
+                    refined_auc(path, args.methods, args.window, args.min_length, args.lsd_scale)
+                ),
+                flush=True,
             )
     return 0
 
