@@ -93,13 +93,14 @@ def find_segments(
     min_length: float = MIN_LENGTH,
     detect_width: int = DETECT_WIDTH,
     lsd_scale: float | None = None,
+    bgr: bool = False,
 ) -> Segments:
-    """LSD segments of a grey ``(H, W)`` or colour ``(H, W, 3)`` image (the channel order hardly
-    matters for edges), in the image's pixels; detected at most ``detect_width`` wide, and those
+    """LSD segments of a grey ``(H, W)`` or colour ``(H, W, 3)`` image (RGB, or BGR with ``bgr``:
+    OpenCV's decoders' order), in the image's pixels; detected at most ``detect_width`` wide, and those
     shorter than ``min_length`` pixels *there* dropped; ``lsd_scale``: LSD's own down-sampling
     (None: :data:`LSD_SCALE`)."""
     if image.ndim == 3:
-        grey = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
+        grey = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY if bgr else cv2.COLOR_RGB2GRAY)
     elif image.ndim == 2:
         grey = image
     else:

@@ -275,12 +275,13 @@ def edge_turned(raw: MethodResult, sequences: Sequence[EvalSequence]) -> MethodR
         turned = []
         for line, label in zip(raw.horizons[sequence.name], sequence.labels, strict=True):
             path = sequence.folder / label.image
-            grey = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-            if grey is None:
+            # decoded in colour and made grey as the service's decode pool does
+            bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+            if bgr is None:
                 raise EvaluationError(f"{path}: cannot read the image")
-            image: npt.NDArray[np.uint8] = np.asarray(grey, dtype=np.uint8)
+            image: npt.NDArray[np.uint8] = np.asarray(bgr, dtype=np.uint8)
             k = Intrinsics.default_for(line.width, line.height)
-            turned.append(refine(line, k, find_segments(image)).horizon)
+            turned.append(refine(line, k, find_segments(image, bgr=True)).horizon)
         result.horizons[sequence.name] = turned
     return result
 

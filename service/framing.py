@@ -68,10 +68,10 @@ class PreparedFrame:
         return int(self.image.shape[1]), int(self.image.shape[0])
 
 
-def segments_of(image: UInt8Image, reduction: int = 1) -> Segments:
-    """Line segments of a decoded frame (any channel order), in the pixels of the frame as sent
-    when ``image`` was decoded ``reduction`` times smaller."""
-    found = find_segments(image)
+def segments_of(image: UInt8Image, reduction: int = 1, bgr: bool = False) -> Segments:
+    """Line segments of a decoded RGB (or ``bgr``) frame, in the pixels of the frame as sent when
+    ``image`` was decoded ``reduction`` times smaller."""
+    found = find_segments(image, bgr=bgr)
     if reduction == 1:
         return found
     # pixel centres: x_sent + 0.5 = (x_reduced + 0.5) * reduction
@@ -205,11 +205,11 @@ def prepare_encoded(
         reduced = decode_bgr(data, header, reduction=k)
         fitted = warp_reduced(reduced, fit, k, pad_value)
         if edges:
-            segments = segments_of(reduced, k)
+            segments = segments_of(reduced, k, bgr=True)
     else:
         bgr = decode_bgr(data, header)
         fitted = fit_pixels(bgr, fit, pad_value, reduce)
         if edges:
-            segments = segments_of(bgr)
+            segments = segments_of(bgr, bgr=True)
     rgb = np.ascontiguousarray(cv2.cvtColor(fitted, cv2.COLOR_BGR2RGB), dtype=np.uint8)
     return PreparedFrame(rgb, fit, header.width, header.height, k, segments)

@@ -2,7 +2,8 @@
 
 Builds drive 0005 in the paper's format (625x190) from ../shared/data, evaluates the shipped ONNX
 model with `horizon evaluate`, streams the same PNG files through a real uvicorn, and compares the
-metrics computed from the service's raw answers. Skips without the real data, the shipped model or
+metrics computed from the service's raw answers, and its calibrated answers (edges on, the
+default) with evaluate's calibrated row with edges. Skips without the real data, the shipped model or
 torch (the serve-only runtime).
 """
 
@@ -44,7 +45,8 @@ def test_streamed_kitti_metrics_equal_horizon_evaluate(kitti_raw: Path, tmp_path
         )
         == 0
     )
-    expected = json.loads((tmp_path / "e" / "metrics.json").read_text())["methods"]["model"]
+    methods = json.loads((tmp_path / "e" / "metrics.json").read_text())["methods"]
+    expected, calibrated = methods["model"], methods["model_calibrated_edges"]
 
     settings = Settings(model=DEFAULT_MODEL)
     with running_server(create_app(settings), settings) as (base, _):
@@ -64,3 +66,15 @@ def test_streamed_kitti_metrics_equal_horizon_evaluate(kitti_raw: Path, tmp_path
     assert horizon_auc(errors) == pytest.approx(expected["auc_horizon"], abs=1e-5)
     assert mse(errors) == pytest.approx(expected["mse"], rel=1e-4)
     assert average_total_variation([errors]) == pytest.approx(expected["atv"], rel=1e-3, abs=1e-7)
+    assert all(a["edges"] >= 0 for a in answers)
+    errors = [
+        max_horizon_error(
+            Horizon(
+                label.width, label.height, a["calibrated"]["left"][1], a["calibrated"]["right"][1]
+            ),
+            label.horizon,
+        )
+        for a, label in zip(answers, labels, strict=True)
+    ]
+    assert horizon_auc(errors) == pytest.approx(calibrated["auc_horizon"], abs=1e-5)
+    assert mse(errors) == pytest.approx(calibrated["mse"], rel=1e-4)
