@@ -279,13 +279,16 @@
     requestAnimationFrame(tick);
   }
 
-  // "calibrating: roll +1.20 ± 0.64°, pitch -0.80 ± 0.12° (57 frames)", or "off".
-  function mountText(mount) {
+  // "calibrating: roll +1.20 ± 0.64°, pitch -0.80 ± 0.12° (57 frames)", or "off"; with edges on,
+  // "; 23 edges" after the frames: the near-vertical segments this frame's measurement rested on.
+  function mountText(mount, edges) {
     if (!mount) return "off";
     const deg = (v) => `${v >= 0 ? "+" : ""}${v.toFixed(2)}`;
+    const seen = edges === undefined || edges === null ? "" : `; ${edges} edges`;
     return (
       `${mount.status}: roll ${deg(mount.roll_deg)} ± ${mount.roll_sd_deg.toFixed(2)}°, ` +
-      `pitch ${deg(mount.pitch_deg)} ± ${mount.pitch_sd_deg.toFixed(2)}° (${mount.frames} frames)`
+      `pitch ${deg(mount.pitch_deg)} ± ${mount.pitch_sd_deg.toFixed(2)}° ` +
+      `(${mount.frames} frames${seen})`
     );
   }
 
@@ -294,7 +297,7 @@
     if (m) {
       $("roll").textContent = `${m.pose.roll_deg >= 0 ? "+" : ""}${m.pose.roll_deg.toFixed(2)}°`;
       $("pitch").textContent = `${m.pose.pitch_deg >= 0 ? "+" : ""}${m.pose.pitch_deg.toFixed(2)}°`;
-      $("mount").textContent = mountText(m.mount);
+      $("mount").textContent = mountText(m.mount, m.edges);
     }
     const parts = meanTimings();
     page.latencyParts = parts;
