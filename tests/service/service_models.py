@@ -254,3 +254,25 @@ def random_frames(count: int, width: int, height: int, seed: int = 0) -> list[np
         small = rng.integers(0, 256, size=(6, 8, 3), dtype=np.uint8)
         frames.append(cv2.resize(small, (width, height), interpolation=cv2.INTER_LINEAR))
     return frames
+
+
+def vertical_scene(
+    up: np.ndarray, k: np.ndarray, width: int, height: int, count: int = 40, seed: int = 0
+) -> np.ndarray:
+    """An RGB frame of ``count`` bright bars, each along the line to the zenith ``k @ up`` of a
+    camera with intrinsics ``k`` (bars 70 px long at 640 px wide, scaled with ``width``; sub-pixel
+    ends): what ``horizon.edges`` reads a roll from. tests/test_edges.py draws the same kind of
+    scene for the library's tests (the service's tests must not import from outside their folder)."""
+    rng = np.random.default_rng(seed)
+    v = np.asarray(k, dtype=np.float64) @ np.asarray(up, dtype=np.float64)
+    scale = width / 640.0
+    grey = np.zeros((height, width), dtype=np.uint8)
+    margin = 40 * scale
+    for _ in range(count):
+        mid = rng.uniform([margin, margin], [width - margin, height - margin])
+        d = v[:2] - mid * v[2]
+        d = 35.0 * scale * d / np.linalg.norm(d)
+        a, b = np.round(16 * (mid - d)).astype(int), np.round(16 * (mid + d)).astype(int)
+        thick = max(1, round(3 * scale))
+        cv2.line(grey, (int(a[0]), int(a[1])), (int(b[0]), int(b[1])), 255, thick, cv2.LINE_AA, 4)
+    return cv2.cvtColor(grey, cv2.COLOR_GRAY2RGB)

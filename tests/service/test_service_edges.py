@@ -10,12 +10,10 @@ import json
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 import pytest
 from service_harness import make_settings, running_server, stream_images, ws_url
-from service_models import encode
-from test_edges import scene
+from service_models import encode, vertical_scene
 from websockets.asyncio.client import connect
 
 from horizon.calibration import CalibrationParams, CalibrationState, step
@@ -36,7 +34,7 @@ def drawn_frames(count: int, scale: int = 1) -> list[np.ndarray]:
         K.fx * scale, K.fy * scale, (K.cx + 0.5) * scale - 0.5, (K.cy + 0.5) * scale - 0.5
     )
     return [
-        cv2.cvtColor(scene(TRUE, seed=s, k=k, scale=scale), cv2.COLOR_GRAY2RGB)
+        vertical_scene(TRUE.up(), k.matrix(), 640 * scale, 240 * scale, seed=s)
         for s in range(count)
     ]
 
