@@ -141,7 +141,8 @@ def test_segments_reject_mismatched_ends() -> None:
         find_segments(np.zeros((2, 2, 2, 2), np.uint8))
 
 
-def _write_drawn_dataset(root: Path, pose: Pose, frames: int) -> Path:
+def write_drawn_dataset(root: Path, pose: Pose, frames: int) -> Path:
+    """``root/drawn``: ``frames`` drawn frames of a camera at ``pose``, labelled exactly."""
     folder = root / "drawn"
     folder.mkdir(parents=True)
     labels = []
@@ -170,7 +171,7 @@ def test_evaluate_gains_an_edges_row_that_reads_the_roll_the_network_misses(
     from horizon import evaluation
 
     # A level centre line on frames of a camera rolled by 4 degrees: the edges turn it
-    drawn = _write_drawn_dataset(tmp_path / "drawn", Pose(4.0, 0.0), frames=6)
+    drawn = write_drawn_dataset(tmp_path / "drawn", Pose(4.0, 0.0), frames=6)
     doc = evaluation.evaluate_methods(
         str(drawn),
         ConstantPredictor(),
