@@ -6,16 +6,17 @@ five sets; the winner ships if it beats the stage-1 file's score by the same rul
 (the mean of the five) is printed beside it for comparison.
 
 Reads the scores that ``docs/results/score_candidates.sh`` wrote (``horizon validate --json``),
-as copied by ``plot_campaign.py`` to ``docs/results/training/campaign_<run>_scores.json``, plus
+as copied by ``plot_campaign.py`` to ``docs/results/training/campaign_<run>_scores.json.gz``, plus
 any given on the command line, and judges the winner against the stage-1 file's scores
-(``training/campaign_stage1_scores.json``)::
+(``training/campaign_stage1_scores.json.gz``)::
 
-    .venv/bin/python docs/results/pool.py [--model default|twin] [--markdown] [EXTRA.json ...]
+    .venv/bin/python docs/results/pool.py [--model default|twin] [EXTRA.json ...]
 """
 
 from __future__ import annotations
 
 import argparse
+import gzip
 import json
 import re
 from dataclasses import dataclass
@@ -96,11 +97,18 @@ class Candidate:
         return name.endswith("_ema.pt") or name.startswith("soup_")
 
 
+def read_scores(path: Path) -> list[dict]:
+    """``horizon validate --json`` rows from ``path``; gzip-compressed when it ends in ``.gz``
+    (the committed copies are, issue 32)."""
+    data = path.read_bytes()
+    return json.loads(gzip.decompress(data) if path.suffix == ".gz" else data)
+
+
 def load(paths: list[Path]) -> list[Candidate]:
     """Every scored checkpoint in ``paths``, the latest score of each (re-scores replace)."""
     found: dict[str, Candidate] = {}
     for path in paths:
-        for row in json.loads(path.read_text()):
+        for row in read_scores(path):
             sets = row["auc_by_set"]
             if all(name in sets for name in (*REAL, SYNTHETIC)):
                 found[row["checkpoint"]] = Candidate(row["checkpoint"], sets, row.get("errors"))
@@ -271,11 +279,11 @@ def main() -> None:
         parser.error("--guard applies to the --runs decision; give --runs and --incumbent")
     use_sets(args.sets)
     # stages 5 on (the stage-5 validation sets): _s5, _s5b, _s6 .. _s10 ...
-    stage5_on = re.compile(rf"campaign_{args.model}_s([5-9]|\d\d)\D*_scores\.json")
+    stage5_on = re.compile(rf"campaign_{args.model}_s([5-9]|\d\d)\D*_scores\.json\.gz")
     files = sorted(p for p in TRAINING.iterdir() if stage5_on.fullmatch(p.name)) + args.extra
     everything = load(files)
     # the stage-1 file's scores on the same sets (`horizon validate`, session 6)
-    stage1 = load([TRAINING / "campaign_stage1_scores.json"])
+    stage1 = load([TRAINING / "campaign_stage1_scores.json.gz"])
     baseline = [c for c in stage1 if c.checkpoint == STAGE1[args.model]]
     pool = rank([c for c in everything if c.averaged])
     if args.runs:

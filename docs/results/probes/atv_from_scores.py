@@ -1,12 +1,13 @@
 """A_TV and mean L_e per validation set from ``horizon validate --per-frame --json`` files (what
 ``docs/results/score_candidates.sh`` writes and ``plot_campaign.py`` copies to
-``docs/results/training/campaign_<run>_scores.json``). Session 11.
+``docs/results/training/campaign_<run>_scores.json.gz``). Session 11.
 
-    .venv/bin/python docs/results/probes/atv_from_scores.py SCORES.json ...
+    .venv/bin/python docs/results/probes/atv_from_scores.py SCORES.json[.gz] ...
 """
 
 from __future__ import annotations
 
+import gzip
 import json
 import sys
 from pathlib import Path
@@ -26,7 +27,8 @@ SHORT = {
 
 def main(paths: list[str]) -> None:
     for path in paths:
-        for item in json.loads(Path(path).read_text()):
+        data = Path(path).read_bytes()
+        for item in json.loads(gzip.decompress(data) if path.endswith(".gz") else data):
             cells = []
             for name, sequences in item["errors"].items():
                 if name not in SHORT:

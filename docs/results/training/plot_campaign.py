@@ -25,6 +25,7 @@ run of stages 5-20, the defaults first:
 from __future__ import annotations
 
 import csv
+import gzip
 import json
 import re
 import shutil
@@ -173,17 +174,19 @@ def read_run(path: Path, stage: str, run: str) -> list[dict[str, float]]:
 def read_ema(name: str, stage: str, rows: list[dict[str, float]]) -> list[dict[str, float]]:
     """The ``--ema`` files' scores at the frames of their epochs (``rows``, from
     :func:`read_run`), for the dashed lines: ``horizon validate`` JSON from
-    ``runs/campaign/<run>/scores_*.json``, copied to ``campaign_<run>_scores.json`` here."""
+    ``runs/campaign/<run>/scores_*.json``, copied to ``campaign_<run>_scores.json.gz`` here."""
     short = dict(SETS[stage])
     frames = {int(r["epoch"]): r["frames"] for r in rows if "epoch" in r}
     scored = [
         i for p in sorted((RUNS / name).glob("scores_*.json")) for i in json.loads(p.read_text())
     ]
-    committed = HERE / f"campaign_{name}_scores.json"
+    committed = HERE / f"campaign_{name}_scores.json.gz"
     if scored:
-        committed.write_text(json.dumps(scored, indent=1) + "\n")
+        committed.write_bytes(
+            gzip.compress((json.dumps(scored, indent=1) + "\n").encode(), mtime=0)
+        )
     elif committed.is_file():  # the run folder is gone: its scores as committed
-        scored = json.loads(committed.read_text())
+        scored = json.loads(gzip.decompress(committed.read_bytes()))
     points = {}
     for item in scored:
         checkpoint = Path(item["checkpoint"]).name
@@ -216,9 +219,10 @@ REAL_S11 = (
 def worst_stage11(name: str, rows: list[dict[str, float]]) -> list[tuple[float, float]]:
     """(frames, worst stage-11 set AUC %) of ``name``'s EMA files scored on the wider re-mounts."""
     frames = {int(r["epoch"]): r["frames"] for r in rows if "epoch" in r}
-    committed = HERE / f"campaign_{name}_scores.json"
+    committed = HERE / f"campaign_{name}_scores.json.gz"
+    scored = json.loads(gzip.decompress(committed.read_bytes())) if committed.is_file() else []
     points: dict[int, float] = {}
-    for item in json.loads(committed.read_text()) if committed.is_file() else []:
+    for item in scored:
         checkpoint = Path(item["checkpoint"])
         if not (checkpoint.name.startswith("epoch_") and checkpoint.name.endswith("_ema.pt")):
             continue
