@@ -18,6 +18,11 @@ maximum horizon error ``L_e`` of :func:`horizon.geometry.max_horizon_error` ther
 ``model_calibrated_edges`` the same with each line first turned about the optical axis until the
                      frame's near-vertical edges agree with it (:func:`horizon.edges.refine`), as a
                      stream with ``calibration.edges`` on computes it (``--no-edges``: off);
+``model_calibrated_motion`` the same (edges included unless ``--no-edges``) with each line then
+                     moved up or down through the frame's focus of expansion, the epipole of the
+                     previous frame and this one (:func:`horizon.motion.epipole`), where it has
+                     one, as a stream with ``calibration.motion`` on computes it (``--no-motion``:
+                     off);
 ``single``           the single-frame twin (``--single``), and ``single_smoothed``;
 ``training_mean``    the mean training horizon (:class:`horizon.baselines.TrainingMean`);
 ``mount_prior``      a level horizon through the principal point;
@@ -76,6 +81,7 @@ METHOD_LABELS = {
     "model_smoothed": "{name} + smoothing (α={alpha:g})",
     "model_calibrated": "{name} + calibration (mount τ={tau:g} frames)",
     "model_calibrated_edges": "{name} + edges + calibration (mount τ={tau:g} frames)",
+    "model_calibrated_motion": "{name} + {edges}motion + calibration (mount τ={tau:g} frames)",
     "single": "{single}",
     "single_smoothed": "{single} + smoothing (α={alpha:g})",
     "training_mean": "training mean",
@@ -286,6 +292,42 @@ def edge_turned(raw: MethodResult, sequences: Sequence[EvalSequence]) -> MethodR
     return result
 
 
+def motion_moved(
+    lines: MethodResult, sequences: Sequence[EvalSequence]
+) -> tuple[MethodResult, dict[str, int]]:
+    """Each line moved through its frame's focus of expansion (the epipole of the previous frame
+    and this one, :func:`horizon.motion.epipole`, on frames reduced to
+    :data:`horizon.motion.WIDTH`), unchanged where there is none, as the service's
+    ``calibration.motion`` measures them; and per sequence how many frames had one."""
+    import cv2
+
+    from horizon.motion import epipole, reduce, through
+
+    result, found = MethodResult(), {}
+    for sequence in sequences:
+        moved, earlier, count = [], None, 0
+        for line, label in zip(lines.horizons[sequence.name], sequence.labels, strict=True):
+            path = sequence.folder / label.image
+            grey = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+            if grey is None:
+                raise EvaluationError(f"{path}: cannot read the image")
+            later = reduce(np.asarray(grey, dtype=np.uint8))
+            point = None
+            if earlier is not None and earlier.shape == later.shape:
+                point = epipole(earlier, later)
+            if point is not None:
+                full = point.scaled(grey.shape[1] / later.shape[1], grey.shape[0] / later.shape[0])
+                sx, sy = line.width / grey.shape[1], line.height / grey.shape[0]
+                moved.append(through(line, (full.x + 0.5) * sx - 0.5, (full.y + 0.5) * sy - 0.5))
+                count += 1
+            else:
+                moved.append(line)
+            earlier = later
+        result.horizons[sequence.name] = moved
+        found[sequence.name] = count
+    return result, found
+
+
 # -- the run ----------------------------------------------------------------------------------------
 def _baseline(
     sequences: Sequence[EvalSequence], predict: Callable[[FrameLabel, EvalSequence], Horizon]
@@ -325,6 +367,7 @@ def evaluate_methods(
     smoothing: float = DEFAULT_SMOOTHING,
     calibration: CalibrationParams | None = None,
     edges: bool = False,
+    motion: bool = False,
 ) -> dict[str, Any]:
     """Run the model and every baseline on ``data`` and write the outputs into ``out``.
 
@@ -343,6 +386,8 @@ def evaluate_methods(
         smoothing: alpha of the smoothed rows (:func:`horizon.smoothing.exponential_smoothing`).
         calibration: the mount estimator of the ``model_calibrated`` row (None: no such row).
         edges: with ``calibration``, also the ``model_calibrated_edges`` row.
+        motion: with ``calibration``, also the ``model_calibrated_motion`` row (on top of the
+            edges when ``edges``).
 
     Returns:
         The ``metrics.json`` document.
@@ -362,13 +407,21 @@ def evaluate_methods(
         )
     settle: dict[str, int | None] = {}
     settle_edges: dict[str, int | None] = {}
+    settle_motion: dict[str, int | None] = {}
+    epipoles: dict[str, int] = {}
     if calibration is not None:
         results["model_calibrated"], settle = calibrated_result(
             results["model"], sequences, calibration
         )
+        turned = edge_turned(results["model"], sequences) if edges else results["model"]
         if edges:
             results["model_calibrated_edges"], settle_edges = calibrated_result(
-                edge_turned(results["model"], sequences), sequences, calibration
+                turned, sequences, calibration
+            )
+        if motion:
+            moved, epipoles = motion_moved(turned, sequences)
+            results["model_calibrated_motion"], settle_motion = calibrated_result(
+                moved, sequences, calibration
             )
     for other_name, other in (compare or {}).items():
         results[f"compare:{other_name}"], _, timing[other_name] = _predict_model(
@@ -396,6 +449,7 @@ def evaluate_methods(
             single=single_name or (single.name if single is not None else "single"),
             alpha=smoothing,
             tau=calibration.time_constant_frames if calibration else 0,
+            edges="edges + " if edges else "",
         )
         for key in results
     }
@@ -412,6 +466,11 @@ def evaluate_methods(
             "params": asdict(calibration),
             "settle_frames": settle,
             **({"settle_frames_edges": settle_edges} if edges else {}),
+            **(
+                {"settle_frames_motion": settle_motion, "epipole_frames": epipoles}
+                if motion
+                else {}
+            ),
         },
         "vp_failures": vp_failures,
         "ms_per_frame": timing,
@@ -470,6 +529,7 @@ def evaluate(args: argparse.Namespace) -> dict[str, Any]:
         if args.no_calibration
         else CalibrationParams(time_constant_frames=args.calibration_time_constant),
         edges=not args.no_edges,
+        motion=not args.no_motion,
     )
 
 
@@ -670,6 +730,12 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="leave out the calibrated row with edges (lines turned by the frame's near-vertical "
         "edges before the mount estimate, horizon.edges)",
+    )
+    parser.add_argument(
+        "--no-motion",
+        action="store_true",
+        help="leave out the calibrated row with motion (lines moved through the frame's focus of "
+        "expansion before the mount estimate, horizon.motion)",
     )
     parser.add_argument(
         "--calibration-time-constant",
