@@ -14,7 +14,7 @@ deviation 1.3-2.1 %); on the bumpy report-only drive 0005, +3.0 %.
 
 The steps (:func:`epipole`): corners (Shi-Tomasi) in the earlier frame, tracked into the later
 one by pyramidal Lucas-Kanade and back (a track must return within ``back_px``), a fundamental
-matrix by RANSAC, and its left null vector: the epipole in the later frame. No epipole when the
+matrix by MAGSAC++ (OpenCV's USAC_MAGSAC), and its left null vector: the epipole in the later frame. No epipole when the
 frames barely moved (median track under ``min_flow_px``), when one homography carries most tracks
 (a rotation only, or a flat scene: no parallax to read the travel from), or when it lies far
 outside the frame (sideways motion). Frames are tracked at most :data:`WIDTH` pixels wide
@@ -124,7 +124,10 @@ def epipole(
         return None
     # a fixed seed: the same frames give the same epipole on every run
     cv2.setRNGSeed(0)
-    fundamental, inlying = cv2.findFundamentalMat(a, b, cv2.FM_RANSAC, ransac_px, 0.999)
+    try:
+        fundamental, inlying = cv2.findFundamentalMat(a, b, cv2.USAC_MAGSAC, ransac_px, 0.999)
+    except cv2.error:  # MAGSAC++ asserts when no minimal sample gives a model
+        return None
     if fundamental is None or fundamental.shape != (3, 3):
         return None
     inliers = int(inlying.sum())

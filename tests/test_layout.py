@@ -5,7 +5,7 @@
   it is the only place in ``horizon/`` that names them.
 * ``service/`` (the product) imports no torch, no ``clients``, and from ``horizon`` only the numpy
   core: :data:`NUMPY_CORE` (geometry, imaging, model metadata, metrics, smoothing, calibration,
-  edges, label files),
+  edges, motion, label files),
   which itself imports nothing else from ``horizon``.
 * ``clients/`` import no torch and from ``horizon`` only the numpy core; the demo
   (``clients/demo.py``, the program above everything) may also use the data builders
@@ -42,6 +42,7 @@ NUMPY_CORE = frozenset(
         "horizon.smoothing",
         "horizon.calibration",
         "horizon.edges",
+        "horizon.motion",
         "horizon.data",
         "horizon.data.labels",
     }

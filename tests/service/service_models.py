@@ -276,3 +276,55 @@ def vertical_scene(
         thick = max(1, round(3 * scale))
         cv2.line(grey, (int(a[0]), int(a[1])), (int(b[0]), int(b[1])), 255, thick, cv2.LINE_AA, 4)
     return cv2.cvtColor(grey, cv2.COLOR_GRAY2RGB)
+
+
+WALL_M = 4.0  # travel_frame's walls, either side of the camera's start
+
+
+def camera_rotation(roll_deg: float, pitch_deg: float, yaw_deg: float) -> np.ndarray:
+    """World-to-camera rotation (x right, y down, z forward in both) of a camera rolled about its
+    axis, pitched and yawed from a level one looking along the world's +z."""
+    r, p, w = (math.radians(a) for a in (roll_deg, pitch_deg, yaw_deg))
+    roll = np.array([[math.cos(r), -math.sin(r), 0], [math.sin(r), math.cos(r), 0], [0, 0, 1]])
+    pitch = np.array([[1, 0, 0], [0, math.cos(p), -math.sin(p)], [0, math.sin(p), math.cos(p)]])
+    yaw = np.array([[math.cos(w), 0, math.sin(w)], [0, 1, 0], [-math.sin(w), 0, math.cos(w)]])
+    return roll @ pitch @ yaw
+
+
+def travel_frame(
+    rotation: np.ndarray,
+    k: np.ndarray,
+    width: int,
+    height: int,
+    centre: tuple[float, float, float],
+    seed: int = 0,
+    supersample: int = 3,
+) -> np.ndarray:
+    """An RGB frame of a camera at ``centre`` (metres; y down) with world-to-camera ``rotation``
+    in a textured street: a ground plane 1.5 m below the camera's start and walls 4 m to either
+    side, each tiled with random grey blocks of 0.8 m, grey sky and fog beyond 50 m, rendered
+    ``supersample`` x ``supersample`` times per pixel and averaged. Frames of one ``seed`` show
+    one street, so a moving camera sees parallax: what ``horizon.motion`` reads the direction of
+    travel from."""
+    tile = np.random.default_rng(seed).integers(30, 226, size=(64, 64)).astype(np.float64)
+    n = supersample
+    fine = (np.arange(width * n, dtype=np.float64) + 0.5) / n - 0.5
+    rows = (np.arange(height * n, dtype=np.float64) + 0.5) / n - 0.5
+    xs, ys = np.meshgrid(fine, rows)
+    pixels = np.stack([xs.ravel(), ys.ravel(), np.ones(xs.size)])
+    rays = rotation.T @ np.linalg.inv(k) @ pixels
+    c = np.asarray(centre, dtype=np.float64)[:, None]
+    best = np.full(xs.size, np.inf)
+    value = np.full(xs.size, 128.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for axis, level, (a, b) in ((1, 1.5, (0, 2)), (0, WALL_M, (2, 1)), (0, -WALL_M, (2, 1))):
+            t = (level - c[axis]) / rays[axis]
+            t = np.where(np.isfinite(t) & (t > 0), t, np.inf)
+            hit = c + t * rays
+            near = (t < best) & (np.linalg.norm(hit - c, axis=0) < 50.0)
+            u = np.floor(np.where(near, hit[a], 0) / 0.8).astype(np.int64) % 64
+            v = np.floor(np.where(near, hit[b], 0) / 0.8).astype(np.int64) % 64
+            value = np.where(near, tile[u, v], value)
+            best = np.where(near, t, best)
+    grey = value.reshape(height, n, width, n).mean(axis=(1, 3)).round().astype(np.uint8)
+    return np.repeat(grey[:, :, None], 3, axis=2)
