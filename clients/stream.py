@@ -71,6 +71,8 @@ def calibration_option(args: argparse.Namespace) -> dict[str, Any] | None:
         option["mount"] = args.mount
     if args.no_edges:
         option["edges"] = False
+    if args.no_motion:
+        option["motion"] = False
     return option or None
 
 
@@ -163,6 +165,12 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="the mount estimate learns from the network's lines alone, not turned by the frame's "
         "near-vertical edges (saves the service 3-15 ms of decode-pool time per frame)",
+    )
+    parser.add_argument(
+        "--no-motion",
+        action="store_true",
+        help="the mount estimate's lines are not moved through each frame's focus of expansion "
+        "(the direction of travel; saves the service 3-5 ms of decode-pool time per frame)",
     )
     parser.add_argument(
         "--mount",

@@ -308,10 +308,12 @@ def motion_moved(
         moved, earlier, count = [], None, 0
         for line, label in zip(lines.horizons[sequence.name], sequence.labels, strict=True):
             path = sequence.folder / label.image
-            grey = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-            if grey is None:
+            # decoded in colour and made grey as the service's decode pool does
+            bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+            if bgr is None:
                 raise EvaluationError(f"{path}: cannot read the image")
-            later = reduce(np.asarray(grey, dtype=np.uint8))
+            grey = np.asarray(cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY), dtype=np.uint8)
+            later = reduce(grey)
             point = None
             if earlier is not None and earlier.shape == later.shape:
                 point = epipole(earlier, later)

@@ -118,16 +118,27 @@ def epipole(
     ransac_px: float = RANSAC_PX,
 ) -> Epipole | None:
     """The focus of expansion of the motion from ``earlier`` to ``later`` (grey frames of one
-    size), in ``later``'s pixels, or None where the frames cannot show it (module docstring)."""
+    size), in ``later``'s pixels, or None where the frames cannot show it (module docstring; an
+    OpenCV failure on unusual tracks is one such case).
+
+    Raises:
+        ValueError: frames that are not grey or not of one size.
+    """
+    try:
+        return _epipole(earlier, later, min_tracks, min_flow_px, ransac_px)
+    except cv2.error:  # e.g. MAGSAC++ asserts when no minimal sample gives a model
+        return None
+
+
+def _epipole(
+    earlier: GreyImage, later: GreyImage, min_tracks: int, min_flow_px: float, ransac_px: float
+) -> Epipole | None:
     a, b = track(earlier, later)
     if len(a) < min_tracks or float(np.median(np.linalg.norm(b - a, axis=1))) < min_flow_px:
         return None
     # a fixed seed: the same frames give the same epipole on every run
     cv2.setRNGSeed(0)
-    try:
-        fundamental, inlying = cv2.findFundamentalMat(a, b, cv2.USAC_MAGSAC, ransac_px, 0.999)
-    except cv2.error:  # MAGSAC++ asserts when no minimal sample gives a model
-        return None
+    fundamental, inlying = cv2.findFundamentalMat(a, b, cv2.USAC_MAGSAC, ransac_px, 0.999)
     if fundamental is None or fundamental.shape != (3, 3):
         return None
     inliers = int(inlying.sum())

@@ -34,6 +34,7 @@ def apply_calibration_option(stream: StreamState, option: CalibrationOption) -> 
         time_constant_frames=option.time_constant_frames,
         mount=None if option.mount is None else option.mount.to_prior(),
         edges=option.edges,
+        motion=option.motion,
     )
 
 
@@ -45,6 +46,7 @@ def calibration_config(stream: StreamState) -> CalibrationConfigModel:
         enabled=True,
         time_constant_frames=stream.calibration.params.time_constant_frames,
         edges=stream.edges,
+        motion=stream.motion,
     )
 
 

@@ -239,12 +239,14 @@ class Engine:
         reduce: bool = True,
         shape: Shape | None = None,
         edges: bool = False,
+        motion: bool = False,
     ) -> PreparedFrame:
         """Fit a decoded RGB ``(H, W, 3)`` frame to the model input (see :mod:`service.framing`);
-        ``shape`` as in :meth:`fit_for`; ``edges``: also find its line segments."""
+        ``shape`` as in :meth:`fit_for`; ``edges``: also find its line segments; ``motion``: also
+        keep its grey frame for :mod:`horizon.motion`."""
         height, width = rgb.shape[:2]
         fit = self.fit_for(width, height, shape)
-        return prepare_rgb(rgb, fit, self.metadata.pad_value, reduce, edges)
+        return prepare_rgb(rgb, fit, self.metadata.pad_value, reduce, edges, motion)
 
     def prepare_encoded(
         self,
@@ -253,15 +255,17 @@ class Engine:
         reduce: bool = True,
         shape: Shape | None = None,
         edges: bool = False,
+        motion: bool = False,
     ) -> PreparedFrame:
         """Decode an encoded frame (at reduced scale where the fit shrinks it) and fit it;
-        ``shape`` as in :meth:`fit_for`; ``edges``: also find its line segments.
+        ``shape`` as in :meth:`fit_for`; ``edges``: also find its line segments; ``motion``: also
+        keep its grey frame for :mod:`horizon.motion`.
 
         Raises:
             BadImage: the bytes do not decode, or decode to another size than the header's.
         """
         fit = self.fit_for(header.width, header.height, shape)
-        return prepare_encoded(data, header, fit, self.metadata.pad_value, reduce, edges)
+        return prepare_encoded(data, header, fit, self.metadata.pad_value, reduce, edges, motion)
 
     def run(
         self, images: Sequence[UInt8Image], states: Sequence[RecurrentState]

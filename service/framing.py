@@ -32,6 +32,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from horizon import motion as travel
 from horizon.edges import DETECT_WIDTH, Segments, find_segments
 from horizon.geometry import ImageFit
 from horizon.imaging import apply_fit
@@ -53,6 +54,8 @@ class PreparedFrame:
         reduction: the integer factor the frame was reduced by before the resample (1: none).
         segments: the sent image's line segments in its pixels (:mod:`horizon.edges`), when asked
             for; None otherwise.
+        motion: the frame in grey at most :data:`horizon.motion.WIDTH` wide (what
+            :func:`horizon.motion.epipole` tracks), when asked for; None otherwise.
     """
 
     image: UInt8Image
@@ -61,6 +64,7 @@ class PreparedFrame:
     height: int
     reduction: int = 1
     segments: Segments | None = None
+    motion: UInt8Image | None = None
 
     @property
     def input_size(self) -> tuple[int, int]:
@@ -78,14 +82,20 @@ def segments_of(image: UInt8Image, reduction: int = 1, bgr: bool = False) -> Seg
     return Segments((found.a + 0.5) * reduction - 0.5, (found.b + 0.5) * reduction - 0.5)
 
 
-def edge_reduction(width: int) -> int:
+def edge_reduction(width: int, target: int = DETECT_WIDTH) -> int:
     """The largest ``k`` in 1, 2, 4, 8 that keeps a frame ``width`` wide at least 90 % of
-    :data:`horizon.edges.DETECT_WIDTH` wide, so its edges are found at about the detector's width
-    (a 1242-pixel KITTI frame decodes at 621)."""
+    ``target`` wide (default :data:`horizon.edges.DETECT_WIDTH`), so its edges are found at about
+    the detector's width (a 1242-pixel KITTI frame decodes at 621)."""
     for k in REDUCTIONS:
-        if width // k >= 0.9 * DETECT_WIDTH:
+        if width // k >= 0.9 * target:
             return k
     return 1
+
+
+def motion_of(image: UInt8Image, bgr: bool = False) -> UInt8Image:
+    """A decoded RGB (or ``bgr``) frame in grey, at most :data:`horizon.motion.WIDTH` wide."""
+    code = cv2.COLOR_BGR2GRAY if bgr else cv2.COLOR_RGB2GRAY
+    return travel.reduce(np.asarray(cv2.cvtColor(image, code), dtype=np.uint8))
 
 
 def reduction_for(fit: ImageFit) -> int:
@@ -172,15 +182,21 @@ def fit_pixels(image: UInt8Image, fit: ImageFit, pad_value: int, reduce: bool = 
 
 
 def prepare_rgb(
-    rgb: UInt8Image, fit: ImageFit, pad_value: int, reduce: bool = True, edges: bool = False
+    rgb: UInt8Image,
+    fit: ImageFit,
+    pad_value: int,
+    reduce: bool = True,
+    edges: bool = False,
+    motion: bool = False,
 ) -> PreparedFrame:
     """Fit a decoded RGB ``(H, W, 3)`` frame to the model input (and find its segments when
-    ``edges``)."""
+    ``edges``, its grey frame for :mod:`horizon.motion` when ``motion``)."""
     height, width = rgb.shape[:2]
     k = reduction_for(fit) if reduce else 1
     fitted = fit_pixels(rgb, fit, pad_value, reduce)
     segments = segments_of(rgb) if edges else None
-    return PreparedFrame(np.ascontiguousarray(fitted), fit, width, height, k, segments)
+    grey = motion_of(rgb) if motion else None
+    return PreparedFrame(np.ascontiguousarray(fitted), fit, width, height, k, segments, grey)
 
 
 def prepare_encoded(
@@ -190,9 +206,11 @@ def prepare_encoded(
     pad_value: int,
     reduce: bool = True,
     edges: bool = False,
+    motion: bool = False,
 ) -> PreparedFrame:
     """Decode (at reduced scale where it pays) and fit an encoded frame; ``fit`` is the sent size's.
-    With ``edges``, also the frame's line segments (from the image as decoded).
+    With ``edges``, also the frame's line segments, with ``motion`` its grey frame for
+    :mod:`horizon.motion` (both from the image as decoded).
 
     Raises:
         BadImage: the bytes do not decode, or decode to another size than the header's.
@@ -200,16 +218,20 @@ def prepare_encoded(
     k = reduction_for(fit) if reduce else 1
     if edges:  # the edges need the frame at least DETECT_WIDTH wide
         k = min(k, edge_reduction(header.width))
-    segments = None
+    if motion:  # and the tracks at least horizon.motion.WIDTH
+        k = min(k, edge_reduction(header.width, travel.WIDTH))
+    segments = grey = None
     if k > 1 and header.format == "jpeg":
-        reduced = decode_bgr(data, header, reduction=k)
-        fitted = warp_reduced(reduced, fit, k, pad_value)
+        decoded = decode_bgr(data, header, reduction=k)
+        fitted = warp_reduced(decoded, fit, k, pad_value)
         if edges:
-            segments = segments_of(reduced, k, bgr=True)
+            segments = segments_of(decoded, k, bgr=True)
     else:
-        bgr = decode_bgr(data, header)
-        fitted = fit_pixels(bgr, fit, pad_value, reduce)
+        decoded = decode_bgr(data, header)
+        fitted = fit_pixels(decoded, fit, pad_value, reduce)
         if edges:
-            segments = segments_of(bgr, bgr=True)
+            segments = segments_of(decoded, bgr=True)
+    if motion:
+        grey = motion_of(decoded, bgr=True)
     rgb = np.ascontiguousarray(cv2.cvtColor(fitted, cv2.COLOR_BGR2RGB), dtype=np.uint8)
-    return PreparedFrame(rgb, fit, header.width, header.height, k, segments)
+    return PreparedFrame(rgb, fit, header.width, header.height, k, segments, grey)

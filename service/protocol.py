@@ -78,8 +78,9 @@ class MountModel(BaseModel):
 
 class CalibrationOption(BaseModel):
     """``calibration`` of ``start``/``config``: on or off, the mount's time constant (frames), a
-    known mount to start from (restarts the estimate), and whether the image's near-vertical edges
-    turn each frame's line before the mount learns from it (:mod:`horizon.edges`)."""
+    known mount to start from (restarts the estimate), whether the image's near-vertical edges
+    turn each frame's line before the mount learns from it (:mod:`horizon.edges`), and whether
+    the line then goes through the frame's focus of expansion (:mod:`horizon.motion`)."""
 
     model_config = ConfigDict(extra="forbid")
 
@@ -87,6 +88,7 @@ class CalibrationOption(BaseModel):
     time_constant_frames: Annotated[float, Field(ge=1.0, le=1e6, allow_inf_nan=False)] | None = None
     mount: MountModel | None = None
     edges: bool | None = None
+    motion: bool | None = None
 
 
 class StartMessage(BaseModel):
@@ -250,6 +252,7 @@ class HorizonMessage(BaseModel):
     calibrated: HorizonModel | None = None
     mount: MountEstimateModel | None = None
     edges: int | None = None
+    motion: bool | None = None
     pose: PoseModel
     latency_ms: float
     timings_ms: TimingsModel | None = None
@@ -268,6 +271,7 @@ class CalibrationConfigModel(BaseModel):
     enabled: bool
     time_constant_frames: float | None = None
     edges: bool | None = None
+    motion: bool | None = None
 
 
 class ConfiguredMessage(BaseModel):
@@ -340,6 +344,7 @@ def horizon_message(
         calibrated=None if estimate.calibrated is None else HorizonModel.of(estimate.calibrated),
         mount=None if estimate.mount is None else MountEstimateModel.of(estimate.mount),
         edges=estimate.edges,
+        motion=estimate.motion,
         pose=pose_model(estimate),
         latency_ms=latency_ms,
         timings_ms=timings_ms,

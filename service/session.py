@@ -186,6 +186,7 @@ class StreamSession:
                 calibration=settings.calibration_params() if settings.calibration else None,
                 calibration_defaults=settings.calibration_params(),
                 edges=settings.calibration_edges,
+                motion=settings.calibration_motion,
             )
 
         stream_id = start.stream_id if start else None
@@ -256,11 +257,12 @@ class StreamSession:
         engine, header, data = self.context.engine, item.header, item.data
         if header is None:
             raise RuntimeError(f"frame {item.frame} has no header to decode")
-        reduce, edges = self.settings.decode_reduced, self.require_stream().uses_edges
+        stream = self.require_stream()
+        reduce, edges, motion = self.settings.decode_reduced, stream.uses_edges, stream.uses_motion
         return asyncio.ensure_future(
             loop.run_in_executor(
                 self.context.decode_pool,
-                lambda: engine.prepare_encoded(data, header, reduce, shape, edges),
+                lambda: engine.prepare_encoded(data, header, reduce, shape, edges, motion),
             )
         )
 
@@ -306,10 +308,15 @@ class StreamSession:
             prepared = await item.decoded
             # A content-shaped stream's frame decoded ahead before the stream's shape was
             # committed (or before a reset) is fitted again into the shape it runs at now.
-            # So is one decoded ahead without its segments before its stream turned edges on.
+            # So is one decoded ahead without its segments (grey frame) before its stream turned
+            # edges (motion) on.
             shape = stream.input_shape
             fit = self.context.engine.fit_for(prepared.width, prepared.height, shape)
-            if prepared.fit != fit or (stream.uses_edges and prepared.segments is None):
+            if (
+                prepared.fit != fit
+                or (stream.uses_edges and prepared.segments is None)
+                or (stream.uses_motion and prepared.motion is None)
+            ):
                 prepared = await self._decode(item, shape)
         except ImageError as exc:
             self.consecutive_errors += 1
@@ -317,12 +324,23 @@ class StreamSession:
             await self.error(code, str(exc), item.frame)
             return
         decoded_at = time.perf_counter()
-        result = await self.context.scheduler.step(
-            prepared.image, stream.state_for(prepared.input_size)
-        )
+        step = self.context.scheduler.step(prepared.image, stream.state_for(prepared.input_size))
+        point = None
+        if stream.uses_motion and prepared.motion is not None:
+            # the epipole on the decode pool while the model steps (it reads, never changes,
+            # the stream; nothing else of this stream runs until this frame is answered)
+            grey = prepared.motion
+            travel = asyncio.get_running_loop().run_in_executor(
+                self.context.decode_pool, lambda: stream.epipole_for(grey)
+            )
+            result, point = await asyncio.gather(step, travel)
+        else:
+            result = await step
         stepped_at = time.perf_counter()
         try:
-            estimate = stream.observe(item.frame, prepared.fit, result, prepared.segments)
+            estimate = stream.observe(
+                item.frame, prepared.fit, result, prepared.segments, prepared.motion, point
+            )
         except GeometryError as exc:
             self.consecutive_errors += 1
             await self.error("model_error", f"the model's output is unusable: {exc}", item.frame)

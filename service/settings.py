@@ -86,6 +86,13 @@ class Settings(BaseSettings):
         "estimate learns from it (horizon.edges; about 3-15 ms of the decode pool per frame; a "
         "stream's start/config may turn it off)",
     )
+    calibration_motion: bool = Field(
+        default=True,
+        description="move each frame's line through its focus of expansion (the epipole of the "
+        "stream's previous frame and this one) before the mount estimate learns from it "
+        "(horizon.motion: the mount's pitch from the direction of travel; about 3-5 ms of the "
+        "decode pool per frame; a stream's start/config may turn it off)",
+    )
     calibration_time_constant_frames: float = Field(
         default=CalibrationParams().time_constant_frames,
         ge=1.0,

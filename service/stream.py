@@ -28,6 +28,14 @@ Definitions (conventions of :mod:`horizon.geometry`):
   (:func:`horizon.edges.refine`, segments found on the decode pool), not the raw line itself; a
   frame with too few edges feeds the raw line. Answers carry ``edges``: the segments the frame's
   measurement rested on (0: too few). The raw and smoothed lines stay the network's.
+* **Motion** (``calibration.motion``, on by default with calibration): that line is then moved up
+  or down, its slope kept, through the frame's **focus of expansion**, the epipole of the
+  stream's previous answered frame and this one (:func:`horizon.motion.epipole`, tracked in grey
+  at most :data:`horizon.motion.WIDTH` wide, off the event loop): a car travels level on average,
+  so the point lies on the horizon and reads the mount's pitch. A frame without one (the first,
+  a still or turning camera, a jump) feeds the line unmoved. Answers carry ``motion``: whether
+  the frame had one. The previous frame is kept with the stream's state: ``reset`` forgets it,
+  a frame that fails does not replace it.
 * **Input shape** (content-shaped models only, :class:`horizon.imaging.InputShape`): a stream has
   no shape until its first answered frame; that frame runs at its own choice
   (``InputShape.choose(W, H)``, a stretch filling the input) from a zero state of that shape, and
@@ -68,6 +76,7 @@ from horizon.geometry import (
     Pose,
     up_from_horizon,
 )
+from horizon.motion import Epipole, epipole, through
 from horizon.smoothing import DEFAULT_SMOOTHING, check_alpha, smoothing_weight
 from service.engine import Engine, RecurrentState, Shape, StepResult, UInt8Image
 from service.settings import DropPolicy
@@ -98,6 +107,8 @@ class HorizonEstimate:
             only; None for a fixed-shape model).
         edges: the near-vertical segments the mount's measurement rested on (0: too few, the raw
             line was fed); None when calibration or edges are off.
+        motion: whether the mount's measurement went through the frame's focus of expansion;
+            None when calibration or motion are off.
     """
 
     frame: int
@@ -112,6 +123,7 @@ class HorizonEstimate:
     mount: CalibratedPose | None = None
     input_size: Shape | None = None
     edges: int | None = None
+    motion: bool | None = None
 
 
 class StreamState:
@@ -132,6 +144,8 @@ class StreamState:
             (:meth:`Engine.zero_state`); None for a fixed-shape model.
         edges: turn each frame's line by its near-vertical edges before the mount estimate
             learns from it (used while calibration is on).
+        motion: move each frame's line through its focus of expansion before the mount
+            estimate learns from it (used while calibration is on).
     """
 
     def __init__(
@@ -147,6 +161,7 @@ class StreamState:
         calibration_defaults: CalibrationParams | None = None,
         zero_state_at: Callable[[Shape], RecurrentState] | None = None,
         edges: bool = True,
+        motion: bool = True,
     ) -> None:
         self.stream_id = stream_id
         self.resume_token = resume_token
@@ -166,6 +181,8 @@ class StreamState:
             None if calibration is None else CalibrationState.start(calibration, mount)
         )
         self.edges = edges
+        self.motion = motion
+        self._earlier: UInt8Image | None = None  # the last answered frame's grey (motion on)
         self._zero_state_at = zero_state_at
         self.input_shape: Shape | None = None  # committed with the first answered frame
 
@@ -187,6 +204,21 @@ class StreamState:
     def uses_edges(self) -> bool:
         """True when the stream's frames need their segments (edges on, calibration on)."""
         return self.edges and self.calibration is not None
+
+    @property
+    def uses_motion(self) -> bool:
+        """True when the stream's frames need their grey frame (motion on, calibration on)."""
+        return self.motion and self.calibration is not None
+
+    def epipole_for(self, grey: UInt8Image | None) -> Epipole | None:
+        """The focus of expansion from the stream's last answered frame to ``grey`` (a frame's
+        :attr:`PreparedFrame.motion`), in ``grey``'s pixels; None when motion is off, either frame
+        is missing, their sizes differ or the frames cannot show one. Changes nothing, so the
+        service runs it off the event loop."""
+        earlier = self._earlier
+        if not self.uses_motion or grey is None or earlier is None or earlier.shape != grey.shape:
+            return None
+        return epipole(earlier, grey)
 
     @property
     def content_shaped(self) -> bool:
@@ -221,6 +253,7 @@ class StreamState:
         self.input_shape = None
         self._smoothed = None
         self._smoothed_frames = 0
+        self._earlier = None
         if self.calibration is not None:
             self.calibration = self.calibration.reset()
 
@@ -230,11 +263,12 @@ class StreamState:
         time_constant_frames: float | None = None,
         mount: MountPrior | None = None,
         edges: bool | None = None,
+        motion: bool | None = None,
     ) -> None:
         """Turn calibration on (``enabled=True``, from its start point) or off, change its time
         constant (the learnt mount is kept), start it again from a known ``mount`` or turn its
-        edges on or off; None leaves a part as it is, and a stream with calibration off stays off
-        unless ``enabled`` is True.
+        edges or motion on or off; None leaves a part as it is, and a stream with calibration off
+        stays off unless ``enabled`` is True.
 
         Raises:
             CalibrationError: a time constant below 1 frame.
@@ -245,13 +279,16 @@ class StreamState:
             params = replace(params, time_constant_frames=float(time_constant_frames))
         if edges is not None:
             self.edges = edges
+        if motion is not None:
+            self.motion = motion
         if enabled is False or (current is None and not enabled):
             self.calibration = None
-            return
-        if current is None or mount is not None:
+        elif current is None or mount is not None:
             self.calibration = CalibrationState.start(params, mount)
         else:
             self.calibration = replace(current, params=params)
+        if not self.uses_motion:
+            self._earlier = None
 
     def configure(
         self,
@@ -278,6 +315,8 @@ class StreamState:
         fit: ImageFit,
         result: StepResult,
         segments: Segments | None = None,
+        grey: UInt8Image | None = None,
+        point: Epipole | None = None,
     ) -> HorizonEstimate:
         """Fold one model step into the stream and return the frame's answer.
 
@@ -291,6 +330,10 @@ class StreamState:
                 state.
             segments: the sent image's line segments (:func:`horizon.edges.find_segments`, in
                 its pixels), used when :attr:`uses_edges`; None feeds the raw line.
+            grey: the frame's grey frame (:attr:`PreparedFrame.motion`), kept for the next
+                frame's epipole when :attr:`uses_motion`.
+            point: the frame's focus of expansion in ``grey``'s pixels (:meth:`epipole_for`),
+                used when :attr:`uses_motion`; None feeds the line unmoved.
 
         Raises:
             GeometryError: the model's output is not finite or gives a vertical line.
@@ -315,11 +358,17 @@ class StreamState:
             if not np.all(np.isfinite(array)):
                 raise GeometryError("the model returned a non-finite recurrent state")
         calibration, mount, calibrated, edges = self.calibration, None, None, None
+        moved: bool | None = None
         if calibration is not None:
             line = raw
             if self.edges and segments is not None:
                 turn = refine(raw, intrinsics, segments)
                 line, edges = turn.horizon, turn.segments
+            if self.motion:
+                moved = point is not None and grey is not None
+                if point is not None and grey is not None:
+                    sent = point.scaled(width / grey.shape[1], height / grey.shape[0])
+                    line = through(line, sent.x, sent.y)
             measured = Pose.from_up(up_from_horizon(line, intrinsics))
             try:
                 calibration, mount = step(calibration, measured.roll_deg, measured.pitch_deg)
@@ -331,6 +380,7 @@ class StreamState:
         self._smoothed = smoothed_form
         self._smoothed_frames += 1
         self.calibration = calibration
+        self._earlier = grey if self.uses_motion else None
         self.frames_processed += 1
         input_size: Shape | None = None
         if self.content_shaped:
@@ -349,6 +399,7 @@ class StreamState:
             mount,
             input_size,
             edges,
+            moved,
         )
 
 
@@ -367,7 +418,10 @@ def process_frame(engine: Engine, stream: StreamState, rgb: UInt8Image) -> Horiz
             f"{engine.path} is content-shaped: make the stream with StreamState.for_engine(engine, "
             "...) (or pass zero_state_at=engine.zero_state)"
         )
-    prepared = engine.prepare(rgb, shape=stream.input_shape, edges=stream.uses_edges)
+    prepared = engine.prepare(
+        rgb, shape=stream.input_shape, edges=stream.uses_edges, motion=stream.uses_motion
+    )
     frame = stream.next_frame()
     (result,) = engine.run([prepared.image], [stream.state_for(prepared.input_size)])
-    return stream.observe(frame, prepared.fit, result, prepared.segments)
+    point = stream.epipole_for(prepared.motion)
+    return stream.observe(frame, prepared.fit, result, prepared.segments, prepared.motion, point)

@@ -172,7 +172,8 @@ def test_page_streams_a_video_and_draws_the_horizon(
             assert page.pixels_of(CALIBRATED_RGB) > 50
             mount = page.page.inner_text("#mount")
             assert mount.startswith(("calibrating:", "calibrated:")) and "±" in mount
-            assert f"({latest['mount']['frames']} frames; {latest['edges']} edges)" in mount
+            travel = "; travel" if latest["motion"] else "; no travel"
+            assert f"({latest['mount']['frames']} frames; {latest['edges']} edges{travel})" in mount
             # The latency readout's parts add up (same frames, means of parts = mean of the whole).
             parts = page.page.evaluate("() => window.horizonPage.latencyParts")
             assert parts["frames"] >= 1

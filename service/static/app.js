@@ -280,11 +280,15 @@
   }
 
   // "calibrating: roll +1.20 ± 0.64°, pitch -0.80 ± 0.12° (57 frames)", or "off"; with edges on,
-  // "; 23 edges" after the frames: the near-vertical segments this frame's measurement rested on.
-  function mountText(mount, edges) {
+  // "; 23 edges" after the frames: the near-vertical segments this frame's measurement rested on;
+  // with motion on, "; travel" or "; no travel": whether it went through the focus of expansion.
+  function mountText(mount, edges, motion) {
     if (!mount) return "off";
     const deg = (v) => `${v >= 0 ? "+" : ""}${v.toFixed(2)}`;
-    const seen = edges === undefined || edges === null ? "" : `; ${edges} edges`;
+    const given = (v) => v !== undefined && v !== null;
+    const seen =
+      (given(edges) ? `; ${edges} edges` : "") +
+      (given(motion) ? (motion ? "; travel" : "; no travel") : "");
     return (
       `${mount.status}: roll ${deg(mount.roll_deg)} ± ${mount.roll_sd_deg.toFixed(2)}°, ` +
       `pitch ${deg(mount.pitch_deg)} ± ${mount.pitch_sd_deg.toFixed(2)}° ` +
@@ -297,7 +301,7 @@
     if (m) {
       $("roll").textContent = `${m.pose.roll_deg >= 0 ? "+" : ""}${m.pose.roll_deg.toFixed(2)}°`;
       $("pitch").textContent = `${m.pose.pitch_deg >= 0 ? "+" : ""}${m.pose.pitch_deg.toFixed(2)}°`;
-      $("mount").textContent = mountText(m.mount, m.edges);
+      $("mount").textContent = mountText(m.mount, m.edges, m.motion);
     }
     const parts = meanTimings();
     page.latencyParts = parts;

@@ -23,6 +23,7 @@ def test_calibration_options_from_the_command_line() -> None:
         parse(["src", "--mount", "1.5,-2", "--calibration-time-constant", "80"])
     ) == {"time_constant_frames": 80.0, "mount": {"roll_deg": 1.5, "pitch_deg": -2.0}}
     assert calibration_option(parse(["src", "--no-edges"])) == {"edges": False}
+    assert calibration_option(parse(["src", "--no-motion"])) == {"motion": False}
     with pytest.raises(SystemExit):
         parse(["src", "--mount", "1"])
 

@@ -149,6 +149,7 @@ def test_calibration_over_real_sockets(toy_models: dict[str, Path]) -> None:
         "enabled": True,
         "time_constant_frames": 80.0,
         "edges": True,
+        "motion": True,
     }
     assert fourth["mount"]["frames"] == 1
     assert abs(fourth["mount"]["roll_deg"] - 1.5) < 1.0  # a confident start moves little

@@ -2,8 +2,8 @@
 
 Builds drive 0005 in the paper's format (625x190) from ../shared/data, evaluates the shipped ONNX
 model with `horizon evaluate`, streams the same PNG files through a real uvicorn, and compares the
-metrics computed from the service's raw answers, and its calibrated answers (edges on, the
-default) with evaluate's calibrated row with edges. Skips without the real data, the shipped model or
+metrics computed from the service's raw answers, and its calibrated answers (edges and motion
+on, the default) with evaluate's calibrated row with edges and motion. Skips without the real data, the shipped model or
 torch (the serve-only runtime).
 """
 
@@ -46,7 +46,7 @@ def test_streamed_kitti_metrics_equal_horizon_evaluate(kitti_raw: Path, tmp_path
         == 0
     )
     methods = json.loads((tmp_path / "e" / "metrics.json").read_text())["methods"]
-    expected, calibrated = methods["model"], methods["model_calibrated_edges"]
+    expected, calibrated = methods["model"], methods["model_calibrated_motion"]
 
     settings = Settings(model=DEFAULT_MODEL)
     with running_server(create_app(settings), settings) as (base, _):
@@ -67,6 +67,8 @@ def test_streamed_kitti_metrics_equal_horizon_evaluate(kitti_raw: Path, tmp_path
     assert mse(errors) == pytest.approx(expected["mse"], rel=1e-4)
     assert average_total_variation([errors]) == pytest.approx(expected["atv"], rel=1e-3, abs=1e-7)
     assert all(a["edges"] >= 0 for a in answers)
+    assert [a["motion"] for a in answers][:1] == [False]  # the first frame has no previous one
+    assert sum(a["motion"] for a in answers) > len(answers) // 2
     errors = [
         max_horizon_error(
             Horizon(

@@ -134,7 +134,12 @@ def test_reset_and_config_apply_in_order(
             "smoothing": 1.0,
             "intrinsics": intrinsics,
             "drop_policy": "none",
-            "calibration": {"enabled": True, "time_constant_frames": 200.0, "edges": True},
+            "calibration": {
+                "enabled": True,
+                "time_constant_frames": 200.0,
+                "edges": True,
+                "motion": True,
+            },
         }
         ws.send_bytes(encoded[0])
         message = ws.receive_json()
