@@ -30,7 +30,7 @@ def test_content_shaped_streams_choose_their_shape(
     row = check.score(dataset, Engine(GOLDEN / "tiny_content.onnx"), own_intrinsics=True)
     assert row["input_sizes"] == [(96, 32), (96, 32)]
     assert row["settle_frames"] == [None, None]
-    for line in ("raw", "smoothed", "calibrated", "calibrated+edges"):
+    for line in ("raw", "smoothed", "calibrated", "calibrated+edges", "calibrated+edges+motion"):
         assert 0 <= row[line]["auc"] <= 100
 
 

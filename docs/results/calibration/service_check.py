@@ -4,10 +4,11 @@ Each sequence runs through a fresh :class:`service.stream.StreamState` (the serv
 ``models/default.onnx`` by default, the service's default smoothing and calibration) exactly as a
 websocket stream would (:func:`service.stream.process_frame`; PNG frames decode losslessly), and the
 raw, smoothed and calibrated lines are scored against the labels: AUC, A_TV, mean border bias, and
-the frames until the mount's sd is under 0.5 degrees. The stream runs with ``calibration.edges`` on
-(the service's default): its calibrated line is ``calibrated+edges``; ``calibrated`` is the mount
-estimator of the same stream's raw lines without edges, stepped beside it exactly as a stream with
-edges off steps it. ``--intrinsics labels`` sends each sequence's
+the frames until the mount's sd is under 0.5 degrees. The stream runs with ``calibration.edges``
+and ``calibration.motion`` on (the service's defaults): its calibrated line is
+``calibrated+edges+motion``; ``calibrated`` is the mount estimator of the same stream's raw lines
+alone and ``calibrated+edges`` of those lines turned by the frame's edges, each stepped beside it
+exactly as a stream with edges (motion) off steps it. ``--intrinsics labels`` sends each sequence's
 own K (a client that knows its camera); the default is the service's default intrinsics. A
 content-shaped model works too: each sequence's stream chooses its input shape at its first frame,
 as the service's does (:meth:`service.stream.StreamState.for_engine`), and the row says which.
@@ -28,6 +29,7 @@ import numpy as np
 
 from horizon.calibration import CalibrationParams, CalibrationState, calibrated_line, step
 from horizon.data.labels import read_labels
+from horizon.edges import find_segments, refine
 from horizon.geometry import Pose, max_horizon_error, up_from_horizon
 from horizon.metrics import average_total_variation, horizon_auc
 from service.engine import Engine
@@ -47,6 +49,7 @@ def score(dataset: Path, engine: Engine, own_intrinsics: bool) -> dict[str, obje
         "smoothed": [],
         "calibrated": [],
         "calibrated+edges": [],
+        "calibrated+edges+motion": [],
     }
     bias: dict[str, list[float]] = {name: [] for name in errors}
     settle: list[int | None] = []
@@ -57,7 +60,7 @@ def score(dataset: Path, engine: Engine, own_intrinsics: bool) -> dict[str, obje
         if own_intrinsics:
             stream.configure(intrinsics=labels[0].intrinsics)
         per: dict[str, list[float]] = {name: [] for name in errors}
-        plain = CalibrationState.start(CalibrationParams())
+        plain = turned = CalibrationState.start(CalibrationParams())
         settled = None
         for index, label in enumerate(labels):
             bgr = cv2.imread(str(folder / label.image), cv2.IMREAD_COLOR)
@@ -71,6 +74,12 @@ def score(dataset: Path, engine: Engine, own_intrinsics: bool) -> dict[str, obje
             measured = Pose.from_up(up_from_horizon(estimate.raw, k))
             plain, plain_pose = step(plain, measured.roll_deg, measured.pitch_deg)
             plain_line = calibrated_line(plain_pose, k, estimate.width, estimate.height)
+            # the line the stream's mount would learn from with motion off (PNG frames decode
+            # whole, so these are the decode pool's segments)
+            edge_line = refine(estimate.raw, k, find_segments(rgb)).horizon
+            measured = Pose.from_up(up_from_horizon(edge_line, k))
+            turned, turned_pose = step(turned, measured.roll_deg, measured.pitch_deg)
+            turned_line = calibrated_line(turned_pose, k, estimate.width, estimate.height)
             if settled is None and max(mount.mount_roll_sd_deg, mount.mount_pitch_sd_deg) < 0.5:
                 settled = index + 1
             truth = label.horizon
@@ -78,7 +87,8 @@ def score(dataset: Path, engine: Engine, own_intrinsics: bool) -> dict[str, obje
                 ("raw", estimate.raw),
                 ("smoothed", estimate.smoothed),
                 ("calibrated", plain_line),
-                ("calibrated+edges", estimate.calibrated),
+                ("calibrated+edges", turned_line),
+                ("calibrated+edges+motion", estimate.calibrated),
             ):
                 per[name].append(max_horizon_error(line, truth))
                 bias[name].append(
@@ -110,7 +120,13 @@ def main() -> None:
         row = score(dataset, engine, args.intrinsics == "labels")
         cells = "  ".join(
             f"{m} {row[m]['auc']:.2f}/{row[m]['atv']:.2f}/{row[m]['bias_px']:+.2f}"  # type: ignore[index]
-            for m in ("raw", "smoothed", "calibrated", "calibrated+edges")
+            for m in (
+                "raw",
+                "smoothed",
+                "calibrated",
+                "calibrated+edges",
+                "calibrated+edges+motion",
+            )
         )
         settled = [f for f in row["settle_frames"] if f is not None]  # type: ignore[attr-defined]
         span = f"{min(settled)}-{max(settled)}" if settled else "never"
