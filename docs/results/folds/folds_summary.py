@@ -31,6 +31,7 @@ NAMES = {
 SERVICE_ROWS = {
     "model_calibrated": " + calibration",
     "model_calibrated_edges": " + edges + calibration",
+    "model_calibrated_motion": " + edges + motion + calibration",
 }
 TIE_POINTS = 0.5
 REMOUNT_GAP_POINTS = 5.0
