@@ -15,7 +15,8 @@ the labelled horizon (per-frame median absolute deviation 1.2-1.9 %). On the rep
 
 The steps (:func:`epipole`): corners (Shi-Tomasi) in the earlier frame, tracked into the later
 one by pyramidal Lucas-Kanade and back (a track must return within ``back_px``), a fundamental
-matrix by MAGSAC++ (OpenCV's USAC_MAGSAC), and its left null vector: the epipole in the later frame. No epipole when the
+matrix by RANSAC refitted (8-point, least squares) to the tracks that agree with it, and its left
+null vector: the epipole in the later frame. No epipole when the
 frames barely moved (median track under ``min_flow_px``), when one homography carries most tracks
 (a rotation only, or a flat scene: no parallax to read the travel from), or when it lies far
 outside the frame (sideways motion). Frames are tracked at most :data:`WIDTH` pixels wide
@@ -127,7 +128,7 @@ def epipole(
     """
     try:
         return _epipole(earlier, later, min_tracks, min_flow_px, ransac_px)
-    except cv2.error:  # e.g. MAGSAC++ asserts when no minimal sample gives a model
+    except cv2.error:  # an estimator's assertion on degenerate tracks
         return None
 
 
@@ -139,11 +140,16 @@ def _epipole(
         return None
     # a fixed seed: the same frames give the same epipole on every run
     cv2.setRNGSeed(0)
-    fundamental, inlying = cv2.findFundamentalMat(a, b, cv2.USAC_MAGSAC, ransac_px, 0.999)
+    fundamental, inlying = cv2.findFundamentalMat(a, b, cv2.FM_RANSAC, ransac_px, 0.999)
     if fundamental is None or fundamental.shape != (3, 3):
         return None
-    inliers = int(inlying.sum())
+    agree = inlying[:, 0] == 1
+    inliers = int(agree.sum())
     if inliers < min_tracks:
+        return None
+    # RANSAC's model rests on 7 tracks; the least-squares fit to all that agree is steadier
+    fundamental, _ = cv2.findFundamentalMat(a[agree], b[agree], cv2.FM_8POINT)
+    if fundamental is None or fundamental.shape != (3, 3):
         return None
     # parallax: where one homography carries most tracks (a rotation only, or a flat scene), the
     # fundamental matrix is not determined; RANSAC stops early when it finds one, so few tries do
