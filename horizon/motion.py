@@ -9,9 +9,9 @@ the road's grade (a 2 % grade puts the epipole about 1.1 deg above the horizon);
 mount estimator averages it over a drive.
 
 On KITTI (the labelled drives 0009, 0013, odometry 04 and 06, 625x190 frames tracked at 320x97)
-epipoles were found on 96-98 % of the frames, a median -0.1 to +0.85 % of the image height from
-the labelled horizon (per-frame median absolute deviation 1.2-1.9 %). On the report-only drive
-0005 (frames 0-49, the bumpiest, possibly on a grade) on 37 of 49, a median +6.0 % below it.
+epipoles were found on 98-99 % of the frames, a median -0.07 to +0.51 % of the image height from
+the labelled horizon (per-frame median absolute deviation 1.1-1.7 %). On the report-only drive
+0005 (frames 0-49, the bumpiest, possibly on a grade) on 43 of 49, a median +2.1 % below it.
 
 The steps (:func:`epipole`): corners (Shi-Tomasi) in the earlier frame, tracked into the later
 one by pyramidal Lucas-Kanade and back (a track must return within ``back_px``), a fundamental
