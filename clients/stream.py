@@ -170,7 +170,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--no-motion",
         action="store_true",
         help="the mount estimate's lines are not moved through each frame's focus of expansion "
-        "(the direction of travel; saves the service 3-5 ms of decode-pool time per frame)",
+        "(the direction of travel; saves the service 3-10 ms of CPU per frame)",
     )
     parser.add_argument(
         "--mount",

@@ -90,8 +90,8 @@ class Settings(BaseSettings):
         default=True,
         description="move each frame's line through its focus of expansion (the epipole of the "
         "stream's previous frame and this one) before the mount estimate learns from it "
-        "(horizon.motion: the mount's pitch from the direction of travel; about 3-5 ms of the "
-        "decode pool per frame; a stream's start/config may turn it off)",
+        "(horizon.motion: the mount's pitch from the direction of travel; about 3-10 ms of "
+        "server CPU per frame; a stream's start/config may turn it off)",
     )
     calibration_time_constant_frames: float = Field(
         default=CalibrationParams().time_constant_frames,
