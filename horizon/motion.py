@@ -16,11 +16,11 @@ the labelled horizon (per-frame median absolute deviation 1.1-1.7 %). On the rep
 The steps (:func:`epipole`): corners (Shi-Tomasi) in the earlier frame, tracked into the later
 one by pyramidal Lucas-Kanade and back (a track must return within ``back_px``), a fundamental
 matrix by RANSAC refitted (8-point, least squares) to the tracks that agree with it, and its left
-null vector: the epipole in the later frame. No epipole when the
-frames barely moved (median track under ``min_flow_px``), when one homography carries most tracks
-(a rotation only, or a flat scene: no parallax to read the travel from), or when it lies far
-outside the frame (sideways motion). Frames are tracked at most :data:`WIDTH` pixels wide
-(:func:`reduce`), so a frame costs the same whatever the camera. :func:`through` moves a line to pass through it.
+null vector: the epipole in the later frame. No epipole when the frames barely moved (median
+track under ``min_flow_px``), when one homography carries most tracks (a rotation only, or a flat
+scene: no parallax to read the travel from), or when it lies far outside the frame (sideways
+motion). Frames are tracked at most :data:`WIDTH` pixels wide (:func:`reduce`), so a frame costs
+the same whatever the camera. :func:`through` moves a line to pass through the point.
 
 Numpy and OpenCV only; the service imports it.
 """
