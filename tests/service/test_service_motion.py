@@ -159,3 +159,18 @@ def test_calibration_off_means_no_motion(toy_models: dict[str, Any], motion: boo
     for rgb in drive(2):
         estimate = process_frame(engine, stream, rgb)
         assert estimate.motion is None and estimate.mount is None
+
+
+def test_frames_pair_across_a_resolution_change_but_not_an_aspect_change(
+    toy_models: dict[str, Any],
+) -> None:
+    engine = Engine(toy_models["temporal"])
+    stream = _stream(engine)
+    small = drive(2)
+    # twice the resolution of the same view: tracked at 320 wide it pairs with the small frame
+    large = drive(2, 640, 240, scale=2.0)
+    taller = drive(3, 320, 160)  # another aspect: its grey frame has another shape
+    frames = (small[0], small[1], large[0], large[1], *taller)
+    answers = [process_frame(engine, stream, rgb) for rgb in frames]
+    assert [a.motion for a in answers] == [False, True, True, True, False, True, True]
+    assert all(a.mount is not None for a in answers)
