@@ -67,6 +67,9 @@ case $run in
       r8) stage="$R4 --model-option $(shape 448x128) pool=moment";;
       # r8b (session 19): r8 with another seed (4), as r6b was to r6
       r8b) stage="$R4 --model-option $(shape 448x128) pool=moment --seed 4";;
+      # r9 (session 20): r6 at twice the budget (24 epochs, 2,880 steps), the one change: the
+      # budget of the fast model (docs/results/fast/train_fast.sh), on the folds
+      r9) stage="${R4/--epochs 12/--epochs 24} --model-option $(shape 320x96) pool=moment";;
       *) echo "unknown recipe $recipe" >&2; exit 2;;
     esac
     stage="$stage --data $data --val $val";;
