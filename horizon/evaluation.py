@@ -318,9 +318,9 @@ def motion_moved(
             if earlier is not None and earlier.shape == later.shape:
                 point = epipole(earlier, later)
             if point is not None:
-                full = point.scaled(grey.shape[1] / later.shape[1], grey.shape[0] / later.shape[0])
-                sx, sy = line.width / grey.shape[1], line.height / grey.shape[0]
-                moved.append(through(line, (full.x + 0.5) * sx - 0.5, (full.y + 0.5) * sy - 0.5))
+                # into the line's pixels (the label's image), as the service maps it into the sent
+                sent = point.scaled(line.width / later.shape[1], line.height / later.shape[0])
+                moved.append(through(line, sent.x, sent.y))
                 count += 1
             else:
                 moved.append(line)
