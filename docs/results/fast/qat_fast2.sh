@@ -1,0 +1,47 @@
+#!/bin/bash
+# Issue 31 item 2 on the session-21 fast candidate f2 (train_fast2.sh; not shipped): quantisation-
+# aware int8 of its whole trunk (docs/models.md, "Quantisation-aware int8"). Written before its run:
+#   1. a QAT fine-tune of runs/fast/f2/last.pt on the same data (build_fast.sh) with the default's
+#      stage-12 settings as run_qat.sh uses them (peak lr 1.25e-5, resets 0.05, EMA 0.98, nothing
+#      frozen), 8 clips of 4 frames a step, 6 epochs of 60 steps (360 steps), the activation
+#      ranges calibrated on 16 batches before step 1; the file is the final EMA;
+#   2. the QDQ export, its parity with the torch fake-quant model and lines against f2's fp32 file
+#      on the validation frames (--qat-compare);
+#   3. `horizon evaluate` of the default's four validation sets with f2's fp32 file as a compare
+#      row, and the int8 rule: AUC within 0.5 points of fp32 on every set.
+# Usage: docs/results/fast/qat_fast2.sh [extra train args]; re-run to resume.
+set -euo pipefail
+cd "$(dirname "$0")/../../.."
+F=data_cache/fast
+RUN=runs/fast/f2_qat
+D9=../shared/data/kitti_raw/2011_09_26/2011_09_26_drive_0009_sync
+DATA="data_cache/synth_train:0.4 rotate:data_cache/synth_train:0.2 rotate:data_cache/yud/train:0.4 \
+ $F/train_video:0.15 imu:$F/train_video:0.2 imu:$F/train_stills:0.25"
+VAL="data_cache/kitti/paper/2011_09_26_drive_0013 data_cache/odometry/paper/odometry_04_image_2 \
+ data_cache/kitti0013_remount8_paper data_cache/odometry04_remount12_paper"
+# shellcheck disable=SC2086
+.venv/bin/horizon train --preset naive_effnet --init-from runs/fast/f2/last.pt --qat \
+    --qat-calibration-steps 16 --data $DATA --motion-from $D9 --epochs 6 --clips-per-epoch 480 \
+    --batch-sequences 8 --clip-length 4 --optimizer adamw --lr 0.0000125 --warmup-steps 13 \
+    --weight-decay 0.01 --clip-grad 5 --state-reset 0.05 --ema 0.98 --seed 32 --workers 1 \
+    --threads 2 --preload --cache-mb 1500 --checkpoint-minutes 5 --keep-epochs --quiet --resume \
+    --val data_cache/kitti/paper/2011_09_26_drive_0013 data_cache/odometry/paper/odometry_04_image_2 \
+    --out "$RUN" "$@"
+.venv/bin/horizon export --checkpoint "$RUN/ema.pt" --out "$RUN/fast_qat.onnx" --verify \
+    --qat-compare runs/fast/f2/fast.onnx --threads 2 \
+    --eval-frames "${VAL// /,}"
+for data in $VAL; do
+    .venv/bin/horizon evaluate --model "$RUN/fast_qat.onnx" --name qat_int8 \
+        --compare fp32=runs/fast/f2/fast.onnx --data "$data" --out "$RUN/eval/$(basename "$data")" \
+        --max-plots 0 --threads 2 --no-calibration > /dev/null
+done
+.venv/bin/python - "$RUN" <<'PY'
+import json, pathlib, sys
+worst = 0.0
+for path in sorted(pathlib.Path(sys.argv[1], "eval").glob("*/metrics.json")):
+    methods = json.loads(path.read_text())["methods"]
+    change = 100 * (methods["model"]["auc_horizon"] - methods["compare:fp32"]["auc_horizon"])
+    worst = max(worst, abs(change))
+    print(f"{path.parent.name:32s} AUC int8 - fp32 {change:+.2f} points")
+print(f"worst |change| {worst:.2f} points: {'qualifies' if worst <= 0.5 else 'does NOT qualify'}")
+PY
