@@ -9,6 +9,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
 name=$1 lr=$2; shift 2
+INIT=runs/fast/s24/default_recovered.pt
+[ -f "$INIT" ] || .venv/bin/python -m model_export.recover models/default.onnx --out "$INIT"
 F=data_cache/fast
 stem="backbone._conv_stem backbone._bn0"
 D9=../shared/data/kitti_raw/2011_09_26/2011_09_26_drive_0009_sync
@@ -21,6 +23,6 @@ exec .venv/bin/horizon train --batch-sequences 8 --clip-length 4 --clips-per-epo
  --keep-epochs --checkpoint-minutes 5 --freeze-prefix $stem \
  backbone._blocks.0. backbone._blocks.1. backbone._blocks.2. \
  --preset naive_effnet --epochs 24 --lr "$lr" --state-reset 0.05 --motion-from $D9 \
- --init-from runs/fast/s24/default_recovered.pt --model-option input_width=320 input_height=96 \
+ --init-from "$INIT" --model-option input_width=320 input_height=96 \
  --data $DATA --val data_cache/kitti/paper/2011_09_26_drive_0013 data_cache/odometry/paper/odometry_04_image_2 \
  --out "runs/fast/$name" "$@"
