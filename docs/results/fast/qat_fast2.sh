@@ -12,20 +12,17 @@
 # Usage: docs/results/fast/qat_fast2.sh [extra train args]; re-run to resume.
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
-F=data_cache/fast
+source docs/results/fast/fast_data.sh  # D9, FAST_DATA, FAST_PROGRESS
 RUN=runs/fast/f2_qat
-D9=../shared/data/kitti_raw/2011_09_26/2011_09_26_drive_0009_sync
-DATA="data_cache/synth_train:0.4 rotate:data_cache/synth_train:0.2 rotate:data_cache/yud/train:0.4 \
- $F/train_video:0.15 imu:$F/train_video:0.2 imu:$F/train_stills:0.25"
 VAL="data_cache/kitti/paper/2011_09_26_drive_0013 data_cache/odometry/paper/odometry_04_image_2 \
  data_cache/kitti0013_remount8_paper data_cache/odometry04_remount12_paper"
 # shellcheck disable=SC2086
 .venv/bin/horizon train --preset naive_effnet --init-from runs/fast/f2/last.pt --qat \
-    --qat-calibration-steps 16 --data $DATA --motion-from $D9 --epochs 6 --clips-per-epoch 480 \
+    --qat-calibration-steps 16 --data $FAST_DATA --motion-from $D9 --epochs 6 --clips-per-epoch 480 \
     --batch-sequences 8 --clip-length 4 --optimizer adamw --lr 0.0000125 --warmup-steps 13 \
     --weight-decay 0.01 --clip-grad 5 --state-reset 0.05 --ema 0.98 --seed 32 --workers 1 \
     --threads 2 --preload --cache-mb 1500 --checkpoint-minutes 5 --keep-epochs --quiet --resume \
-    --val data_cache/kitti/paper/2011_09_26_drive_0013 data_cache/odometry/paper/odometry_04_image_2 \
+    --val $FAST_PROGRESS \
     --out "$RUN" "$@"
 .venv/bin/horizon export --checkpoint "$RUN/ema.pt" --out "$RUN/fast_qat.onnx" --verify \
     --qat-compare runs/fast/f2/fast.onnx --threads 2 \

@@ -6,18 +6,14 @@
 # Usage: docs/results/fast/train_fast.sh [extra horizon-train args]; re-run to resume.
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
-F=data_cache/fast
-stem="backbone._conv_stem backbone._bn0"
-D9=../shared/data/kitti_raw/2011_09_26/2011_09_26_drive_0009_sync
-DATA="data_cache/synth_train:0.4 rotate:data_cache/synth_train:0.2 rotate:data_cache/yud/train:0.4 \
- $F/train_video:0.15 imu:$F/train_video:0.2 imu:$F/train_stills:0.25"
+source docs/results/fast/fast_data.sh  # F, D9, STEM, FAST_DATA, FAST_PROGRESS
 # shellcheck disable=SC2086
 exec .venv/bin/horizon train --batch-sequences 8 --clip-length 2 --clips-per-epoch 960 \
  --workers 1 --threads 1 --preload --cache-mb 1500 --bn freeze --clip-grad 5 \
  --optimizer adamw --weight-decay 0.01 --warmup-steps 50 --seed 3 --quiet --resume \
- --keep-epochs --checkpoint-minutes 5 --freeze-prefix $stem \
+ --keep-epochs --checkpoint-minutes 5 --freeze-prefix $STEM \
  backbone._blocks.0. backbone._blocks.1. backbone._blocks.2. \
  --preset single_effnet --epochs 24 --lr 0.0005 --motion-from $D9 \
  --model-option input_width=320 input_height=96 fit=letterbox pool=moment \
- --data $DATA --val data_cache/kitti/paper/2011_09_26_drive_0013 data_cache/odometry/paper/odometry_04_image_2 \
+ --data $FAST_DATA --val $FAST_PROGRESS \
  --out runs/fast/r6_all "$@"

@@ -1,11 +1,12 @@
 """Probe: what a frame without a focus of expansion should feed the mount estimator (session 21).
 
 For each evaluated sequence (a ``horizon evaluate`` run's ``per_frame.csv``: its raw ``model``
-lines), every frame's line is turned by its edges and moved through its epipole exactly as
-``horizon.evaluation.motion_moved`` does; then epipoles are removed at random from a share ``p``
-of the frames (3 seeds each), and the mount estimator (``horizon.calibration.calibrate_sequence``,
-the service's defaults) runs on two feeds: such a frame's edge-turned line **unmoved** (what the
-service does), or moved by the last epipole's **shift** (the same vertical move, in image heights).
+lines), every frame's line is turned by its edges and moved through its epipole by
+``horizon.evaluation.edge_turned`` and ``motion_moved``, as ``horizon evaluate`` does; then
+epipoles are removed at random from a share ``p`` of the frames (3 seeds each), and the mount
+estimator (``horizon.calibration.calibrate_sequence``, the service's defaults) runs on two feeds:
+such a frame's edge-turned line **unmoved** (what the service does), or moved by the last
+epipole's **shift** (the same vertical move in pixels).
 
 Measured on the served default's validation sets (drive 0013, sequence 04, their re-mounts): at
 p = 0.5 the unmoved feed lost 2.7-4.9 points and the shift 0.7-1.1, so the shift looked right.
@@ -27,15 +28,13 @@ import csv
 from collections import defaultdict
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from horizon.calibration import calibrate_sequence
 from horizon.data.labels import read_labels
-from horizon.edges import find_segments, refine
+from horizon.evaluation import EvalSequence, MethodResult, edge_turned, motion_moved
 from horizon.geometry import Horizon, Intrinsics
 from horizon.metrics import horizon_auc
-from horizon.motion import epipole, reduce, through
 
 SHARES = (0.0, 0.1, 0.3, 0.5, 0.8)
 SEEDS = 3
@@ -44,39 +43,38 @@ Frame = tuple[Horizon, Horizon, Horizon | None, float, float]
 
 
 def frames(per_frame: Path) -> dict[str, list[Frame]]:
-    """Per sequence: each frame's turned line, its line through its epipole (None: none) and the
-    labelled border heights."""
+    """Per sequence: each frame's raw and turned lines, its line through its epipole (None: none)
+    and the labelled border heights; the lines from evaluate's own ``edge_turned`` and
+    ``motion_moved``."""
     rows: dict[str, list[dict[str, str]]] = defaultdict(list)
     with per_frame.open() as f:
         for row in csv.DictReader(f):
             rows[row["sequence"]].append(row)
-    out: dict[str, list[Frame]] = {}
+    sequences, raw = [], MethodResult()
     for name, sequence in rows.items():
         folder = Path(name.split("@", 1)[1])
         labels = read_labels(folder)
-        items: list[Frame] = []
-        earlier = None
-        for row in sequence:
-            label = labels[int(row["frame"])]
-            raw = Horizon(
-                label.width, label.height, float(row["model_y_left"]), float(row["model_y_right"])
+        picked = [labels[int(row["frame"])] for row in sequence]
+        sequences.append(EvalSequence(name, folder, picked))
+        raw.horizons[name] = [
+            Horizon(lab.width, lab.height, float(row["model_y_left"]), float(row["model_y_right"]))
+            for lab, row in zip(picked, sequence, strict=True)
+        ]
+    turned = edge_turned(raw, sequences)
+    moved, _ = motion_moved(turned, sequences)
+    out: dict[str, list[Frame]] = {}
+    for name, sequence in rows.items():
+        out[name] = [
+            # motion_moved keeps a frame's line itself where it found no epipole
+            (r, t, None if m is t else m, float(row["true_y_left"]), float(row["true_y_right"]))
+            for r, t, m, row in zip(
+                raw.horizons[name],
+                turned.horizons[name],
+                moved.horizons[name],
+                sequence,
+                strict=True,
             )
-            bgr = cv2.imread(str(folder / label.image), cv2.IMREAD_COLOR)
-            k = Intrinsics.default_for(label.width, label.height)
-            turned = refine(raw, k, find_segments(bgr, bgr=True)).horizon
-            later = reduce(np.asarray(cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY), dtype=np.uint8))
-            point = None
-            if earlier is not None and earlier.shape == later.shape:
-                point = epipole(earlier, later)
-            moved = None
-            if point is not None:
-                sent = point.scaled(raw.width / later.shape[1], raw.height / later.shape[0])
-                moved = through(turned, sent.x, sent.y)
-            earlier = later
-            items.append(
-                (raw, turned, moved, float(row["true_y_left"]), float(row["true_y_right"]))
-            )
-        out[name] = items
+        ]
     return out
 
 
