@@ -64,6 +64,7 @@ from horizon.geometry import (
     max_horizon_error,
     up_from_horizon,
 )
+from horizon.imaging import InputShape
 from horizon.memory import keep_freed_memory
 from horizon.metrics import (
     average_total_variation,
@@ -105,12 +106,18 @@ class EvalSequence:
 
 
 def _iter_sequences(
-    spec: str, width: int, height: int, fit: str, pad_value: int
+    spec: str,
+    width: int,
+    height: int,
+    fit: str,
+    pad_value: int,
+    input_shape: InputShape | None = None,
 ) -> Iterator[tuple[EvalSequence, Iterator[npt.NDArray[np.uint8]], list[ImageFit]]]:
-    """Sequences of ``spec`` with lazily fitted HWC RGB frames and each frame's fit."""
+    """Sequences of ``spec`` with lazily fitted HWC RGB frames and each frame's fit (a
+    content-shaped model's ``input_shape``: each sequence at its own shape, as the service runs it)."""
     from horizon.data.datasets import iter_eval_sequences
 
-    for item in iter_eval_sequences(spec, width, height, fit, pad_value):
+    for item in iter_eval_sequences(spec, width, height, fit, pad_value, input_shape):
         sequence = EvalSequence(
             _sequence_key(item.name, item.folder), Path(item.folder), item.labels
         )
@@ -149,6 +156,9 @@ def _cache_file(cache_dir: Path, predictor: Predictor, spec: str) -> Path | None
         return None
     stat = Path(source).stat()
     text = f"{Path(source).resolve()}|{stat.st_size}|{stat.st_mtime_ns}|{Path(spec).resolve()}"
+    rule = getattr(predictor, "input_shape", None)
+    if rule is not None:  # content-shaped: frames fitted per sequence (older caches letterboxed)
+        text += f"|{rule}"
     return cache_dir / f"{hashlib.sha1(text.encode()).hexdigest()[:20]}.npz"
 
 
@@ -168,7 +178,12 @@ def _predict_model(
             cached = {key: archive[key] for key in archive.files}
     computed: dict[str, FloatArray] = {}
     for sequence, frames, fits in _iter_sequences(
-        spec, predictor.input_width, predictor.input_height, predictor.fit, predictor.pad_value
+        spec,
+        predictor.input_width,
+        predictor.input_height,
+        predictor.fit,
+        predictor.pad_value,
+        getattr(predictor, "input_shape", None),
     ):
         if sequence.name in cached:
             normalized = cached[sequence.name]
@@ -188,9 +203,7 @@ def _predict_model(
         for target, values in variants:
             target.horizons[sequence.name] = [
                 fit.inverse(
-                    Horizon.from_normalized(
-                        float(o), float(s), predictor.input_width, predictor.input_height
-                    )
+                    Horizon.from_normalized(float(o), float(s), fit.dst_width, fit.dst_height)
                 )
                 for (o, s), fit in zip(values, fits, strict=True)
             ]

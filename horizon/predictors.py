@@ -120,18 +120,28 @@ class OnnxPredictor(Predictor):
         self.fit = self.metadata.fit
         self.pad_value = self.metadata.pad_value
         self.temporal = self.metadata.temporal
+        # a content-shaped model's rule: evaluation then fits each sequence as a stream would
+        self.input_shape = self.metadata.input_shape
         self.image_input = IMAGE_INPUT
         self.outputs = [OFFSET_OUTPUT, SLOPE_OUTPUT]
         self.extra: dict[str, Any] = dict(self.metadata.training)
 
     def predict_sequence(self, frames: Iterator[npt.NDArray[np.uint8]]) -> FloatArray:
-        states = {
-            spec.input: np.zeros((1, *spec.shape), dtype=np.float32)
-            for spec in self.metadata.states
-        }
+        """Normalised ``(offset, slope)`` per fitted HWC frame, state fed back from a zero state
+        (at the frames' own shape for a content-shaped model: they all share one)."""
+        states: dict[str, npt.NDArray[np.float32]] = {}
         names = self.outputs + [spec.output for spec in self.metadata.states]
         rows = []
         for frame in frames:
+            if not states:
+                shapes = [spec.shape for spec in self.metadata.states]
+                if self.input_shape is not None:
+                    height, width = frame.shape[:2]
+                    shapes = self.input_shape.state_shapes(shapes, width, height)
+                states = {
+                    spec.input: np.zeros((1, *shape), dtype=np.float32)
+                    for spec, shape in zip(self.metadata.states, shapes, strict=True)
+                }
             feeds = {self.image_input: np.ascontiguousarray(frame[None]), **states}
             result = self.session.run(names, feeds)
             rows.append((float(result[0].reshape(-1)[0]), float(result[1].reshape(-1)[0])))

@@ -31,7 +31,7 @@ from horizon.data import rotation
 from horizon.data.augment import PAPER, AugmentConfig, ClipAugmentation, sample_augmentation
 from horizon.data.labels import DatasetError, FrameLabel, find_sequences, read_labels
 from horizon.geometry import Horizon, ImageFit, Intrinsics
-from horizon.imaging import apply_fit
+from horizon.imaging import InputShape, apply_fit
 
 FloatArray = npt.NDArray[np.float64]
 UInt8Image = npt.NDArray[np.uint8]
@@ -545,8 +545,14 @@ def iter_eval_sequences(
     input_height: int,
     fit: str = "letterbox",
     pad_value: int = 127,
+    input_shape: InputShape | None = None,
 ) -> Iterator[EvalSequence]:
     """Yield every sequence under ``path`` whole, in order (``PATH[:weight]`` accepted, weight ignored).
+
+    With ``input_shape`` (a content-shaped model's rule) a sequence runs as a service stream does:
+    at the shape its first frame chooses, each frame of that size stretched to fill it, any other
+    letterboxed into it (:meth:`~horizon.imaging.InputShape.fit_for_frame`); ``input_width``,
+    ``input_height`` and ``fit`` are then unused.
 
     Raises:
         DatasetError: for a ``rotate:`` spec (materialise it first with ``horizon data rotate``).
@@ -559,8 +565,12 @@ def iter_eval_sequences(
     mode = _fit_mode(fit)
     for folder in find_sequences(spec.path):
         labels = read_labels(folder)
-        fits = [
-            ImageFit.create(mode, label.width, label.height, input_width, input_height)
-            for label in labels
-        ]
+        if input_shape is not None:
+            shape = input_shape.choose(labels[0].width, labels[0].height)
+            fits = [input_shape.fit_for_frame(lab.width, lab.height, shape) for lab in labels]
+        else:
+            fits = [
+                ImageFit.create(mode, label.width, label.height, input_width, input_height)
+                for label in labels
+            ]
         yield EvalSequence(labels[0].sequence, folder, labels, fits, pad_value)

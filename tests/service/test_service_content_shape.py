@@ -15,6 +15,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import cv2
 import httpx
 import numpy as np
 import onnxruntime as ort
@@ -24,7 +25,7 @@ from fastapi.testclient import TestClient
 from service_harness import assert_line, make_settings, png_frames, running_server, ws_url
 from websockets.asyncio.client import connect
 
-from horizon.geometry import GeometryError, Horizon, ImageFit
+from horizon.geometry import GeometryError, Horizon, ImageFit, Intrinsics, Pose, horizon_from_pose
 from horizon.model_metadata import METADATA_KEY, ModelMetadata
 from service.app import create_app
 from service.batching import InferenceScheduler, ShapeQueue, _Request
@@ -362,3 +363,71 @@ def test_the_shape_queue_keeps_order_and_stops_at_a_sentinel() -> None:
     assert queue.get_matching((72, 96, 3), now) is tall
     assert queue.qsize() == 2 and queue.get() is None and queue.get() is wide_late
     assert queue.empty()
+
+
+def _write_sequence(root: Path, name: str, frames: list[np.ndarray]) -> None:
+    """``frames`` (RGB) as one labelled sequence: horizons at a roll and pitch that change."""
+    from horizon.data.labels import FrameLabel, write_labels
+
+    folder = root / name
+    folder.mkdir(parents=True)
+    labels = []
+    for t, rgb in enumerate(frames):
+        height, width = rgb.shape[:2]
+        k = Intrinsics(0.8 * width, 0.8 * width, width / 2.0, height / 2.0)
+        pose = Pose(1.0 * t, 2.0 - t)
+        image = f"{t:03d}.png"
+        cv2.imwrite(str(folder / image), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+        labels.append(
+            FrameLabel.from_geometry(
+                image,
+                horizon_from_pose(pose, k, width, height),
+                k,
+                -pose.up(),
+                sequence=name,
+                frame=t,
+                source="test",
+            )
+        )
+    write_labels(folder, labels)
+
+
+def test_evaluate_runs_a_content_shaped_model_as_a_stream_does(
+    content_model: Path, tmp_path: Path
+) -> None:
+    # `horizon evaluate` needs the training stack; the serve-only runtime test has none.
+    pytest.importorskip("torch")
+    from horizon.evaluation import _predict_model
+    from horizon.predictors import load_predictor
+
+    # Frames the fit shrinks by less than 2 (the service then resamples once, as evaluate does):
+    # a 4:3 sequence (96x72) and a KITTI-like one (96x32), four frames each.
+    sizes = {"tall": ((160, 120), (96, 72)), "wide": ((150, 45), (96, 32))}
+    streamed: dict[str, list[Horizon]] = {}
+    for seed, (name, ((width, height), shape)) in enumerate(sizes.items()):
+        frames, _ = png_frames(4, width, height, seed=70 + seed)
+        _write_sequence(tmp_path, name, frames)
+        engine = Engine(content_model)
+        stream = StreamState.for_engine(engine, name, "t")
+        estimates = [process_frame(engine, stream, f) for f in frames]
+        assert {e.input_size for e in estimates} == {shape}
+        streamed[name] = [e.raw for e in estimates]
+
+    predictor = load_predictor(content_model)
+    assert predictor.input_shape is not None
+    raw, _, _ = _predict_model(predictor, str(tmp_path), None)
+    for key, lines in raw.horizons.items():
+        name = key.split("@")[0]
+        for got, want in zip(lines, streamed[name], strict=True):
+            assert got.y_left == pytest.approx(want.y_left, abs=1e-3)
+            assert got.y_right == pytest.approx(want.y_right, abs=1e-3)
+
+    # Scored letterboxed at the metadata's reference size (what evaluate did before), the 4:3
+    # sequence's lines are not the stream's.
+    predictor.input_shape = None
+    boxed, _, _ = _predict_model(predictor, str(tmp_path), None)
+    tall = next(lines for key, lines in boxed.horizons.items() if key.startswith("tall@"))
+    assert (
+        max(abs(got.y_left - want.y_left) for got, want in zip(tall, streamed["tall"], strict=True))
+        > 0.01
+    )
