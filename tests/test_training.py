@@ -686,3 +686,68 @@ def test_imu_sources_replay_a_recorded_drive_and_resume_only_with_it(
     without = [a for a in argv if a not in ("--motion-from", str(drive))] + ["--resume"]
     with pytest.raises(training.TrainingError, match="motion_from"):
         training.main(without)
+
+
+# -- content-shaped training (issue 31) -----------------------------------------------------------
+def test_content_shaped_clips_come_in_batches_of_one_shape_and_map_back(tmp_path: Path) -> None:
+    from horizon.data.datasets import ClipDataset, parse_spec
+    from horizon.geometry import Horizon
+    from horizon.imaging import InputShape
+
+    wide = write_tiny_dataset(tmp_path / "wide", sequences=2, frames=12, seed=2, size=(96, 32))
+    tall = write_tiny_dataset(tmp_path / "tall", sequences=2, frames=8, seed=3, size=(64, 64))
+    rule = InputShape("width", 64, stride=8, min_side=16, max_side=128)
+
+    def dataset() -> ClipDataset:
+        specs = [parse_spec(str(wide)), parse_spec(f"{tall}:0.5")]
+        return ClipDataset(
+            specs, 4, 64, 32, augment=False, clips_per_epoch=10, input_shape=rule, batch_size=3
+        )
+
+    ds = dataset()
+    seen = set()
+    for epoch in range(3):
+        ds.set_epoch(epoch)
+        assert len(ds) == 9  # 10 // 3 batches of 3
+        for start in range(0, 9, 3):
+            shapes = {tuple(ds[i]["frames"].shape[-2:]) for i in range(start, start + 3)}
+            assert len(shapes) == 1
+            seen |= shapes
+        for i in range(len(ds)):
+            clip, _ = ds.items[i]
+            labels = ds.sequences[clip.spec][clip.sequence].labels[clip.start : clip.start + 4]
+            item = ds[i]
+            height, width = item["frames"].shape[-2:]
+            for t, label in enumerate(labels):
+                fit = rule.content_fit(label.width, label.height)
+                assert (fit.dst_width, fit.dst_height) == (width, height)
+                line = Horizon.from_normalized(
+                    float(item["offset"][t]), float(item["slope"][t]), width, height
+                )
+                back = fit.inverse(line)
+                assert back.y_left == pytest.approx(label.y_left, abs=1e-3)
+                assert back.y_right == pytest.approx(label.y_right, abs=1e-3)
+    assert seen == {(24, 64), (64, 64)}  # 96x32 -> 64 x round8(21.3); 64x64 -> 64x64
+    again = dataset()
+    again.set_epoch(2)
+    assert again.items == ds.items  # drawn from (seed, epoch) only
+
+
+def test_a_content_shaped_run_trains_validates_and_resumes_exactly(
+    tiny: Path, tmp_path: Path
+) -> None:
+    tall = write_tiny_dataset(tmp_path / "tall", sequences=2, frames=8, seed=4, size=(64, 64))
+    extra = ("--data", str(tiny / "train"), str(tall), "--content-shape", "width", "128")
+    straight = tmp_path / "straight"
+    assert training.main(_argv(tiny, straight, *extra)) == 0
+    _, saved = load_checkpoint(straight / "last.pt")
+    assert saved["args"]["content_shape"] == ["width", "128"]
+    assert math.isfinite(saved["best_auc"])  # validated at its own shapes
+    run = tmp_path / "resumed"
+    assert training.main(_argv(tiny, run, *extra, "--max-steps", "4")) == 0
+    assert training.main(_argv(tiny, run, *extra, "--resume")) == 0
+    _assert_same(_weights(straight / "last.pt"), _weights(run / "last.pt"))
+    with pytest.raises(training.TrainingError, match="content_shape"):
+        training.main(_argv(tiny, run, "--data", str(tiny / "train"), str(tall), "--resume"))
+    with pytest.raises(training.TrainingError, match="--content-shape"):
+        training.main(_argv(tiny, tmp_path / "bad", *extra[:3], "--content-shape", "height", "9"))

@@ -14,15 +14,22 @@ WIDTH, HEIGHT = 96, 48
 
 
 def write_tiny_dataset(
-    root: Path, sequences: int = 2, frames: int = 12, seed: int = 0, level: bool = False
+    root: Path,
+    sequences: int = 2,
+    frames: int = 12,
+    seed: int = 0,
+    level: bool = False,
+    size: tuple[int, int] = (WIDTH, HEIGHT),
 ) -> Path:
-    """``sequences`` folders of ``frames`` random RGB images with smoothly varying horizons.
+    """``sequences`` folders of ``frames`` random RGB images (``size`` = width, height) with
+    smoothly varying horizons.
 
     Intrinsics: f = 80 px, principal point at the image centre. With ``level=True`` every frame has
     roll = pitch = 0, so the horizon is the line ``y = cy``.
     """
     rng = np.random.default_rng(seed)
-    k = Intrinsics(80.0, 80.0, WIDTH / 2.0, HEIGHT / 2.0)
+    width, height = size
+    k = Intrinsics(80.0, 80.0, width / 2.0, height / 2.0)
     for s in range(sequences):
         folder = root / f"seq{s:02d}"
         folder.mkdir(parents=True, exist_ok=True)
@@ -32,8 +39,8 @@ def write_tiny_dataset(
             roll = 0.0 if level else roll0 + 0.3 * t
             pitch = 0.0 if level else pitch0 - 0.2 * t
             pose = Pose(roll, pitch)
-            horizon = horizon_from_pose(pose, k, WIDTH, HEIGHT)
-            image = rng.integers(0, 256, size=(HEIGHT, WIDTH, 3), dtype=np.uint8)
+            horizon = horizon_from_pose(pose, k, width, height)
+            image = rng.integers(0, 256, size=(height, width, 3), dtype=np.uint8)
             name = f"{t:04d}.png"
             cv2.imwrite(str(folder / name), image)
             labels.append(

@@ -265,6 +265,13 @@ class ClipDataset(Dataset[dict[str, Any]]):
             :func:`horizon.data.kitti.drive_up_vectors`), that ``imu`` sources replay.
         mount_deg: an ``imu`` clip's fixed mount error is drawn uniformly within +- these
             (roll, pitch, yaw) degrees.
+        input_shape: content-shaped training (issue 31): each clip runs at the shape its first
+            frame chooses under this rule (:meth:`~horizon.imaging.InputShape.choose`, frames of
+            that size stretched into it, others letterboxed), not on the ``input_width x
+            input_height`` canvas, and the epoch's clips come in batches of ``batch_size`` clips
+            of one shape (a model's batch is one tensor): read them in order
+            (:meth:`shape_of` gives a clip's shape).
+        batch_size: the batch size, with ``input_shape``.
 
     Raises:
         DatasetError: for an empty or clip-less source, or an ``imu`` source without a recorded
@@ -286,6 +293,8 @@ class ClipDataset(Dataset[dict[str, Any]]):
         cache_mb: float = 512.0,
         motions: Sequence[npt.ArrayLike] = (),
         mount_deg: tuple[float, float, float] = MOUNT_DEG,
+        input_shape: InputShape | None = None,
+        batch_size: int = 1,
     ) -> None:
         if clip_length < 1:
             raise DatasetError(f"clip_length must be >= 1, got {clip_length}")
@@ -304,6 +313,10 @@ class ClipDataset(Dataset[dict[str, Any]]):
         self.motions = [np.asarray(m, dtype=np.float64).reshape(-1, 3) for m in motions]
         self.motions = [m for m in self.motions if len(m) >= clip_length]
         self.mount_deg = tuple(float(a) for a in mount_deg)
+        self.input_shape = input_shape
+        self.batch_size = int(batch_size)
+        if self.batch_size < 1:
+            raise DatasetError(f"batch_size must be >= 1, got {batch_size}")
         if any(spec.imu for spec in specs) and not self.motions:
             raise DatasetError(
                 f"an imu: source needs a recorded motion of at least {clip_length} frames "
@@ -372,9 +385,39 @@ class ClipDataset(Dataset[dict[str, Any]]):
                 order = rng.permutation(len(pool))
                 picks += [pool[i] for i in order[: count - len(picks)]]
             chosen += picks
-        order = rng.permutation(len(chosen))
+        if self.input_shape is not None:
+            chosen = self._in_shape_batches(chosen, rng)
+            order = np.arange(len(chosen))  # already shuffled, batch by batch
+        else:
+            order = rng.permutation(len(chosen))
         seeds = rng.integers(0, 2**63 - 1, size=len(chosen))
         self.items = [(chosen[i], int(seeds[j])) for j, i in enumerate(order)]
+
+    def shape_of(self, clip: _Clip) -> tuple[int, int]:
+        """The input ``(width, height)`` a clip runs at: its first frame's choice under the
+        content rule, else the fixed canvas."""
+        if self.input_shape is None:
+            return self.input_width, self.input_height
+        label = self.sequences[clip.spec][clip.sequence].labels[clip.start]
+        return self.input_shape.choose(label.width, label.height)
+
+    def _in_shape_batches(self, chosen: list[_Clip], rng: np.random.Generator) -> list[_Clip]:
+        """``chosen`` regrouped into ``batch_size`` runs of one shape, the runs in random order,
+        as many runs as ``len(chosen) // batch_size``: a shape's last, partial run is topped up
+        with more of its own clips, and the runs beyond that count are left out at random."""
+        size = self.batch_size
+        groups: dict[tuple[int, int], list[_Clip]] = {}
+        for index in rng.permutation(len(chosen)):
+            groups.setdefault(self.shape_of(chosen[index]), []).append(chosen[index])
+        runs: list[list[_Clip]] = []
+        for shape in sorted(groups):
+            group = groups[shape]
+            short = (-len(group)) % size
+            group = group + [group[int(i)] for i in rng.integers(0, len(group), size=short)]
+            runs += [group[k : k + size] for k in range(0, len(group), size)]
+        keep = sorted(rng.permutation(len(runs))[: len(chosen) // size].tolist())
+        order = rng.permutation(len(keep))
+        return [clip for k in order for clip in runs[keep[k]]]
 
     def _phased_clips(self, index: int, rng: np.random.Generator) -> list[_Clip]:
         """The spec's non-overlapping clips with a random phase per sequence (varies by epoch)."""
@@ -444,20 +487,20 @@ class ClipDataset(Dataset[dict[str, Any]]):
         elif spec.imu:
             rotations = list(self._replayed_motion(rng))
             fill = rotation.sample_fill(rng)
-        aug = (
-            sample_augmentation(rng, self.input_width, self.input_height, self.augment_config)
-            if self.augment
-            else None
-        )
-        frames = np.empty((s_len, self.input_height, self.input_width, 3), dtype=np.uint8)
+        width, height = self.shape_of(clip)
+        aug = sample_augmentation(rng, width, height, self.augment_config) if self.augment else None
+        frames = np.empty((s_len, height, width, 3), dtype=np.uint8)
         offsets = np.empty(s_len, dtype=np.float32)
         slopes = np.empty(s_len, dtype=np.float32)
         ups = np.empty((s_len, 3), dtype=np.float32)
         for t, label in enumerate(labels):
             image = self._load(seq.folder / label.image)
-            fit = ImageFit.create(
-                self.fit, image.shape[1], image.shape[0], self.input_width, self.input_height
-            )
+            if self.input_shape is None:
+                fit = ImageFit.create(self.fit, image.shape[1], image.shape[0], width, height)
+            else:
+                fit = self.input_shape.fit_for_frame(
+                    image.shape[1], image.shape[0], (width, height)
+                )
             canvas, horizon, up = render_frame(
                 image, label, fit, rotations[t], fill, aug, self.pad_value
             )

@@ -43,6 +43,7 @@ RESUME_KEYS = (
     "temporal_weight",
     "temporal_prefix",
     "qat",
+    "content_shape",
     "qat_calibration_steps",
 )
 # Of those, these may be switched on at a resume of a run saved without them (then stay fixed).

@@ -87,6 +87,16 @@ def build_parser() -> argparse.ArgumentParser:
         "--model-option", nargs="*", default=[], metavar="KEY=VALUE", help="preset overrides"
     )
     parser.add_argument(
+        "--content-shape",
+        nargs=2,
+        metavar=("MODE", "TARGET"),
+        default=None,
+        help="content-shaped training (issue 31): each clip at its own aspect, scaled to a target "
+        "width or area (MODE width|area, TARGET px or px^2; stride 32), batches of one shape; "
+        "export the file with the same rule (horizon export --content-shaped --shape-mode MODE "
+        "--shape-target TARGET)",
+    )
+    parser.add_argument(
         "--freeze-prefix",
         nargs="*",
         default=[],

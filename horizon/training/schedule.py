@@ -48,12 +48,18 @@ def default_lr(batch_sequences: int, clip_length: int) -> float:
 
 class EpochSampler(Sampler[int]):
     """A permutation of the clip indices drawn from ``(seed, epoch)``, optionally skipping a prefix
-    (the clips a resumed epoch has already trained on)."""
+    (the clips a resumed epoch has already trained on); with ``shuffle`` False the indices in
+    order (a dataset that shuffles its own epoch, e.g. in batches of one shape)."""
 
-    def __init__(self, size: int, seed: int, epoch: int, skip: int = 0) -> None:
+    def __init__(
+        self, size: int, seed: int, epoch: int, skip: int = 0, shuffle: bool = True
+    ) -> None:
         self.size, self.seed, self.epoch, self.skip = size, seed, epoch, skip
+        self.shuffle = shuffle
 
     def order(self) -> list[int]:
+        if not self.shuffle:
+            return list(range(self.size))
         generator = torch.Generator().manual_seed(self.seed * 100_003 + self.epoch)
         return torch.randperm(self.size, generator=generator).tolist()
 

@@ -13,6 +13,7 @@ import math
 import os
 import random
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +22,7 @@ import torch
 from torch.utils.data import DataLoader
 
 from horizon.baselines import TrainingMean
+from horizon.imaging import InputShape, InputShapeError
 from horizon.losses import AdaptiveLoss, error_change
 from horizon.models import (
     create_model,
@@ -75,6 +77,21 @@ def epoch_bar(total: int, initial: int, desc: str, *, quiet: bool) -> Any:
         mininterval=1.0,
         disable=True if quiet else None,
     )
+
+
+def content_rule(option: Sequence[str] | None) -> InputShape | None:
+    """``--content-shape MODE TARGET`` as a shape rule (stride 32), None without it.
+
+    Raises:
+        TrainingError: a malformed mode or target.
+    """
+    if not option:
+        return None
+    mode, target = option
+    try:
+        return InputShape(mode, int(target))
+    except (ValueError, InputShapeError) as exc:
+        raise TrainingError(f"--content-shape {mode} {target}: {exc}") from exc
 
 
 class Trainer:
@@ -165,6 +182,7 @@ class Trainer:
         from horizon.data.kitti import drive_up_vectors
 
         motions = [drive_up_vectors(Path(drive)) for drive in args.motion_from]
+        self.input_shape = content_rule(getattr(args, "content_shape", None))
         self.dataset = ClipDataset(
             [parse_spec(spec) for spec in args.data],
             clip_length=args.clip_length,
@@ -177,6 +195,8 @@ class Trainer:
             cache_mb=args.cache_mb,
             motions=motions,
             mount_deg=tuple(args.mount_deg) if args.mount_deg else MOUNT_DEG,
+            input_shape=self.input_shape,
+            batch_size=args.batch_sequences,
         )
         if args.preload:
             cached = self.dataset.preload()
@@ -319,7 +339,10 @@ class Trainer:
         return DataLoader(
             self.dataset,
             batch_size=args.batch_sequences,
-            sampler=EpochSampler(len(self.dataset), args.seed, epoch, skip),
+            # content-shaped: the dataset's clips come shuffled in batches of one shape already
+            sampler=EpochSampler(
+                len(self.dataset), args.seed, epoch, skip, shuffle=self.input_shape is None
+            ),
             num_workers=args.workers,
             drop_last=True,
             pin_memory=self.device.type == "cuda",
@@ -502,11 +525,13 @@ class Trainer:
             group["lr"] = lr * group.get("lr_scale", 1.0)
         fractional_epoch = self.epoch + self.step_in_epoch / self.steps_per_epoch
         offset, slope, _ = self.model(frames, reset=self._resets(frames))
-        loss = self.loss(offset, slope, true_offset, true_slope, fractional_epoch)
+        # the lines live in this batch's input (a content-shaped run's shape changes by batch)
+        aspect = frames.shape[-1] / frames.shape[-2]
+        loss = self.loss(offset, slope, true_offset, true_slope, fractional_epoch, aspect)
         self.optimizer.zero_grad(set_to_none=True)
         total: torch.Tensor = loss
         if self.args.temporal_weight:
-            change = error_change(offset, slope, true_offset, true_slope, self.loss.aspect)
+            change = error_change(offset, slope, true_offset, true_slope, aspect)
             term = change.mean() * self.args.temporal_weight
             if self.temporal_parameters:  # --temporal-prefix: the term trains only these
                 term.backward(inputs=self.temporal_parameters, retain_graph=True)
@@ -593,7 +618,13 @@ class Trainer:
 
     def validate(self) -> tuple[dict[str, float], float]:
         """AUC per ``--val`` spec and the mean ``L_e`` (:func:`horizon.training.validation.validate`)."""
-        result = validate(self.model, self.args.val, self.device, self.args.val_max_sequences)
+        result = validate(
+            self.model,
+            self.args.val,
+            self.device,
+            self.args.val_max_sequences,
+            input_shape=self.input_shape,
+        )
         self.model.train()
         set_batchnorm_mode(self.model, self.args.bn)
         return result

@@ -7,6 +7,7 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
+from horizon.imaging import InputShape
 from horizon.models import HorizonNet
 
 
@@ -17,6 +18,7 @@ def validate(
     max_sequences: int = 0,
     chunk_frames: int = 16,
     errors_out: dict[str, dict[str, list[float]]] | None = None,
+    input_shape: InputShape | None = None,
 ) -> tuple[dict[str, float], float]:
     """Validation AUC per spec and the mean ``L_e`` over all of them.
 
@@ -33,6 +35,7 @@ def validate(
         chunk_frames: frames per forward call.
         errors_out: if given, filled with every frame's ``L_e`` as ``{spec: {sequence name:
             [L_e per frame, in order]}}`` (what a bootstrap over sequences resamples).
+        input_shape: a content-shaped run's rule: each sequence at its own shape, as served.
 
     Returns:
         ``({spec: AUC}, mean L_e)``; ``({}, nan)`` when no frame was evaluated.
@@ -48,7 +51,9 @@ def validate(
         for spec in specs:
             spec_errors = errors.setdefault(spec, [])
             for count, item in enumerate(
-                iter_eval_sequences(spec, config.input_width, config.input_height, config.fit, 127)
+                iter_eval_sequences(
+                    spec, config.input_width, config.input_height, config.fit, 127, input_shape
+                )
             ):
                 if max_sequences and count >= max_sequences:
                     break
@@ -61,7 +66,7 @@ def validate(
                 sequence_errors = []
                 for (o, s), fit, label in zip(predictions, item.fits, item.labels, strict=True):
                     estimate = fit.inverse(
-                        Horizon.from_normalized(o, s, config.input_width, config.input_height)
+                        Horizon.from_normalized(o, s, fit.dst_width, fit.dst_height)
                     )
                     sequence_errors.append(max_horizon_error(estimate, label.horizon))
                 spec_errors += sequence_errors
