@@ -742,7 +742,13 @@ def test_a_content_shaped_run_trains_validates_and_resumes_exactly(
     assert training.main(_argv(tiny, straight, *extra)) == 0
     _, saved = load_checkpoint(straight / "last.pt")
     assert saved["args"]["content_shape"] == ["width", "128"]
-    assert math.isfinite(saved["best_auc"])  # validated at its own shapes
+    with (straight / "epochs.csv").open() as fh:
+        logged = [float(row["val_auc"]) for row in csv.DictReader(fh)]
+    # `horizon validate` scores it at the rule's shapes (128x64 here), as the run did
+    from horizon.training.scoring import score_checkpoints
+
+    (row,) = score_checkpoints([straight / "last.pt"])
+    assert row["score"] == pytest.approx(logged[-1], abs=1e-6)
     run = tmp_path / "resumed"
     assert training.main(_argv(tiny, run, *extra, "--max-steps", "4")) == 0
     assert training.main(_argv(tiny, run, *extra, "--resume")) == 0

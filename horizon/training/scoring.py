@@ -34,7 +34,7 @@ def score_checkpoints(
 
     from horizon.memory import keep_freed_memory
     from horizon.models import load_checkpoint
-    from horizon.training.validation import validate
+    from horizon.training.validation import content_rule, validate
 
     keep_freed_memory()
     if threads:
@@ -47,7 +47,11 @@ def score_checkpoints(
             raise ValueError(f"{path} records no validation sets; give --val")
         errors: dict[str, dict[str, list[float]]] = {}
         by_set, mean_error = validate(
-            model, sets, torch.device("cpu"), errors_out=errors if per_frame else None
+            model,
+            sets,
+            torch.device("cpu"),
+            errors_out=errors if per_frame else None,
+            input_shape=content_rule(extra.get("args", {}).get("content_shape")),
         )
         row: dict[str, Any] = {
             "checkpoint": str(path),

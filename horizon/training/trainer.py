@@ -13,7 +13,6 @@ import math
 import os
 import random
 import time
-from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -22,7 +21,6 @@ import torch
 from torch.utils.data import DataLoader
 
 from horizon.baselines import TrainingMean
-from horizon.imaging import InputShape, InputShapeError
 from horizon.losses import AdaptiveLoss, error_change
 from horizon.models import (
     create_model,
@@ -57,7 +55,7 @@ from horizon.training.schedule import (
     default_lr,
     worker_init,
 )
-from horizon.training.validation import validate
+from horizon.training.validation import content_rule, validate
 
 
 def epoch_bar(total: int, initial: int, desc: str, *, quiet: bool) -> Any:
@@ -77,21 +75,6 @@ def epoch_bar(total: int, initial: int, desc: str, *, quiet: bool) -> Any:
         mininterval=1.0,
         disable=True if quiet else None,
     )
-
-
-def content_rule(option: Sequence[str] | None) -> InputShape | None:
-    """``--content-shape MODE TARGET`` as a shape rule (stride 32), None without it.
-
-    Raises:
-        TrainingError: a malformed mode or target.
-    """
-    if not option:
-        return None
-    mode, target = option
-    try:
-        return InputShape(mode, int(target))
-    except (ValueError, InputShapeError) as exc:
-        raise TrainingError(f"--content-shape {mode} {target}: {exc}") from exc
 
 
 class Trainer:

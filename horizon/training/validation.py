@@ -7,8 +7,9 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
-from horizon.imaging import InputShape
+from horizon.imaging import InputShape, InputShapeError
 from horizon.models import HorizonNet
+from horizon.training.errors import TrainingError
 
 
 def validate(
@@ -77,3 +78,18 @@ def validate(
         return {}, float("nan")
     by_set = {spec: horizon_auc(values) for spec, values in errors.items() if values}
     return by_set, float(np.mean(everything))
+
+
+def content_rule(option: Sequence[str] | None) -> InputShape | None:
+    """``--content-shape MODE TARGET`` as a shape rule (stride 32), None without it.
+
+    Raises:
+        TrainingError: a malformed mode or target.
+    """
+    if not option:
+        return None
+    mode, target = option
+    try:
+        return InputShape(mode, int(target))
+    except (ValueError, InputShapeError) as exc:
+        raise TrainingError(f"--content-shape {mode} {target}: {exc}") from exc
