@@ -4,15 +4,20 @@
 # (calibrated, + edges, + edges + motion), into runs/fast/eval/{NAME,default}/SET/; then a table.
 # Usage: docs/results/fast/evaluate_fast.sh [FAST_MODEL [NAME]]   (needs docs/results/build_data.sh)
 # NAME defaults to "fast"; session 21 added the 16:9 crops (the README's and service_check's).
+# A third argument "reuse-default" keeps the default's rows already in runs/fast/eval/default/
+# (session 22; re-run without it after any change to the evaluation or the service's geometry).
+# A content-shaped model is scored as an .onnx (a .pt is evaluated at its reference letterbox).
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
 FAST=${1:-runs/fast/r6_all/last.pt}
 NAME=${2:-fast}
+MODELS="$NAME default"
+[ "${3:-}" = reuse-default ] && MODELS=$NAME
 SETS="kitti/paper/2011_09_26_drive_0013 odometry/paper/odometry_04_image_2 kitti0013_remount8_paper
  odometry04_remount12_paper kitti/paper/2011_09_26_drive_0005 kitti0005_remount_paper yud/test
  kitti/original_16x9/2011_09_26_drive_0013 odometry/original_16x9/odometry_04_image_2
  kitti0013_remount8_16x9 odometry04_remount12_16x9 kitti/original_16x9/2011_09_26_drive_0005"
-for model in "$NAME" default; do
+for model in $MODELS; do
   path=$FAST; [ "$model" = default ] && path=models/default.onnx
   for set in $SETS; do
     .venv/bin/horizon evaluate --model "$path" --data "data_cache/$set" --max-plots 0 --threads 2 \
