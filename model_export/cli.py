@@ -172,14 +172,14 @@ def build_parser() -> argparse.ArgumentParser:
     shape.add_argument(
         "--shape-mode",
         choices=SHAPE_MODES,
-        default="width",
-        help="scale frames to a target width or a target area (default width)",
+        help="scale frames to a target width or a target area (default: the rule the checkpoint "
+        "trained at, horizon train --content-shape, else width)",
     )
     shape.add_argument(
         "--shape-target",
         type=int,
-        help="target width in px (mode width) or area in px^2 (mode area); default the model's "
-        "input width, or its width x height",
+        help="target width in px (mode width) or area in px^2 (mode area); default the trained "
+        "rule's, else the model's input width, or its width x height",
     )
     shape.add_argument("--shape-stride", type=int, default=32, help="the trunk's stride (32)")
     shape.add_argument("--shape-min", type=int, default=64, help="smallest side (64)")
@@ -357,21 +357,40 @@ def _int8(args: argparse.Namespace, model: Any, report: dict[str, Any]) -> bool:
     return False
 
 
-def input_shape_of(args: argparse.Namespace, model: Any) -> InputShape | None:
-    """The shape rule the arguments ask for (``None`` without ``--content-shaped``).
+def input_shape_of(
+    args: argparse.Namespace, model: Any, trained: list[str] | None = None
+) -> InputShape | None:
+    """The shape rule the arguments ask for (``None`` without ``--content-shaped``); ``trained``:
+    the ``[MODE, TARGET]`` the checkpoint was trained at (``horizon train --content-shape``), the
+    default rule, and one a fixed-shape export may not drop.
 
     Raises:
-        ExportError: for an invalid rule.
+        ExportError: for an invalid rule, or a content-trained checkpoint without
+            ``--content-shaped``.
     """
     if not args.content_shaped:
+        if trained:
+            raise ExportError(
+                f"this checkpoint trained content-shaped (--content-shape {' '.join(trained)}): "
+                "a fixed-shape export would show it frames at another scale; add "
+                "--content-shaped (its rule is the default)"
+            )
         return None
     config = model.config
     width, height = int(config.input_width), int(config.input_height)
-    target = args.shape_target or (width if args.shape_mode == "width" else width * height)
-    try:
-        return InputShape(
-            args.shape_mode, target, args.shape_stride, args.shape_min, args.shape_max
+    mode = args.shape_mode or (trained[0] if trained else "width")
+    target = args.shape_target
+    if not target and trained and trained[0] == mode:
+        target = int(trained[1])
+    target = target or (width if mode == "width" else width * height)
+    if trained and (mode, target) != (trained[0], int(trained[1])):
+        print(
+            f"note: exporting with rule {mode} {target}; the checkpoint trained at "
+            f"{' '.join(trained)}",
+            file=sys.stderr,
         )
+    try:
+        return InputShape(mode, target, args.shape_stride, args.shape_min, args.shape_max)
     except InputShapeError as exc:
         raise ExportError(str(exc)) from exc
 
@@ -573,7 +592,7 @@ def run(args: argparse.Namespace) -> int:
             "--qat-compare compares a QAT checkpoint's int8 export; this checkpoint is not "
             "quantisation-aware (horizon train --qat makes one)"
         )
-    input_shape = input_shape_of(args, model)
+    input_shape = input_shape_of(args, model, training.get("args", {}).get("content_shape"))
     shapes = verify_shapes(args, input_shape) if args.verify and input_shape else []
     path = export_step_onnx(
         model, args.out, metadata=metadata, opset=args.opset, input_shape=input_shape

@@ -199,3 +199,25 @@ def test_static_int8_refuses_a_content_shaped_file(content_onnx: Path, tmp_path:
 
     with pytest.raises(QuantizationError, match="content-shaped"):
         quantize_int8(content_onnx, tmp_path / "int8.onnx", synthetic_set(2, 96, 48))
+
+
+def test_a_content_trained_checkpoint_exports_at_its_rule(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    from model_export.cli import build_parser, input_shape_of
+
+    model = tiny_content_model()  # reference 96x32
+    trained = ["area", "3072"]
+
+    def rule(*argv: str) -> InputShape | None:
+        args = build_parser().parse_args(["--preset", "x", "--out", "x.onnx", *argv])
+        return input_shape_of(args, model, trained)
+
+    shaped = rule("--content-shaped", "--shape-stride", "8", "--shape-min", "16")
+    assert shaped is not None and (shaped.mode, shaped.target) == ("area", 3072)
+    assert capsys.readouterr().err == ""
+    other = rule("--content-shaped", "--shape-mode", "width", "--shape-stride", "8")
+    assert other is not None and (other.mode, other.target) == ("width", 96)
+    assert "trained at area 3072" in capsys.readouterr().err
+    with pytest.raises(ExportError, match="--content-shaped"):
+        rule()
