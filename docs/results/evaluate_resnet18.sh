@@ -20,4 +20,6 @@ EVAL=(.venv/bin/horizon evaluate --model runs/export_resnet18/tchl_resnet18.onnx
     --title "ResNet18 pair: KITTI drive 0005 re-mounted (625x190)"
 "${EVAL[@]}" --data data_cache/yud/test --out docs/results/resnet18/yud_test \
     --title "ResNet18 pair: York Urban test half (51 images)"
-rm -f docs/results/resnet18/synth_test/per_frame.csv  # 1,536 rows: regenerate rather than commit
+# per-frame rows: regenerate rather than commit (session 22 dropped the last three, 107 KB, for
+# issue 32's 60 MB; git show 63500d6:docs/results/resnet18/kitti0005_remount/per_frame.csv)
+rm -f docs/results/resnet18/*/per_frame.csv
