@@ -56,6 +56,9 @@ class PreparedFrame:
             for; None otherwise.
         motion: the frame in grey at most :data:`horizon.motion.WIDTH` wide (what
             :func:`horizon.motion.epipole` tracks), when asked for; None otherwise.
+        edge_grey: with the segments deferred (``prepare_encoded(..., defer_edges=True)``), the
+            grey frame they are to be found in (:meth:`find_segments`), decoded
+            ``edge_reduction`` times smaller than the sent one; None otherwise.
     """
 
     image: UInt8Image
@@ -65,6 +68,19 @@ class PreparedFrame:
     reduction: int = 1
     segments: Segments | None = None
     motion: UInt8Image | None = None
+    edge_grey: UInt8Image | None = None
+    edge_reduction: int = 1
+
+    def find_segments(self) -> Segments:
+        """The deferred segments (in the sent image's pixels), what ``edges=True`` would have
+        given at once.
+
+        Raises:
+            ValueError: when the frame was prepared without deferred edges.
+        """
+        if self.edge_grey is None:
+            raise ValueError("this frame was prepared without deferred edges")
+        return segments_of(self.edge_grey, self.edge_reduction)
 
     @property
     def input_size(self) -> tuple[int, int]:
@@ -207,10 +223,13 @@ def prepare_encoded(
     reduce: bool = True,
     edges: bool = False,
     motion: bool = False,
+    defer_edges: bool = False,
 ) -> PreparedFrame:
     """Decode (at reduced scale where it pays) and fit an encoded frame; ``fit`` is the sent size's.
     With ``edges``, also the frame's line segments, with ``motion`` its grey frame for
-    :mod:`horizon.motion` (both from the image as decoded).
+    :mod:`horizon.motion` (both from the image as decoded). ``defer_edges`` keeps only the grey
+    frame the segments are found in (:meth:`PreparedFrame.find_segments`, the same segments), so
+    the caller can find them while the model steps.
 
     Raises:
         BadImage: the bytes do not decode, or decode to another size than the header's.
@@ -220,18 +239,22 @@ def prepare_encoded(
         k = min(k, edge_reduction(header.width))
     if motion:  # and the tracks at least horizon.motion.WIDTH
         k = min(k, edge_reduction(header.width, travel.WIDTH))
-    segments = grey = None
+    segments = grey = edge_grey = None
     if k > 1 and header.format == "jpeg":
         decoded = decode_bgr(data, header, reduction=k)
         fitted = warp_reduced(decoded, fit, k, pad_value)
-        if edges:
-            segments = segments_of(decoded, k, bgr=True)
+        decoded_at = k
     else:
         decoded = decode_bgr(data, header)
         fitted = fit_pixels(decoded, fit, pad_value, reduce)
-        if edges:
-            segments = segments_of(decoded, bgr=True)
+        decoded_at = 1
+    if edges and defer_edges:
+        edge_grey = np.asarray(cv2.cvtColor(decoded, cv2.COLOR_BGR2GRAY), dtype=np.uint8)
+    elif edges:
+        segments = segments_of(decoded, decoded_at, bgr=True)
     if motion:
         grey = motion_of(decoded, bgr=True)
     rgb = np.ascontiguousarray(cv2.cvtColor(fitted, cv2.COLOR_BGR2RGB), dtype=np.uint8)
-    return PreparedFrame(rgb, fit, header.width, header.height, k, segments, grey)
+    return PreparedFrame(
+        rgb, fit, header.width, header.height, k, segments, grey, edge_grey, decoded_at
+    )

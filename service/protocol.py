@@ -228,7 +228,7 @@ class TimingsModel(BaseModel):
     ``queued``: from its arrival until the stream's processor took it (the stream's previous frame
     was still being answered); ``decode``: decoding and fitting it on the decode pool (including
     waiting for a pool thread); ``model``: waiting for and running the model step (micro-batched
-    with other streams' frames); ``answer``: folding the output into the stream and building the
+    with other streams' frames), the frame's segments and epipole found beside it; ``answer``: folding the output into the stream and building the
     answer.
     """
 

@@ -21,13 +21,15 @@ import asyncio
 import contextlib
 import logging
 import time
-from collections.abc import Mapping
+from collections.abc import Awaitable, Mapping
 from typing import Any
 
 from pydantic import BaseModel, ValidationError
 from starlette.websockets import WebSocket, WebSocketState
 
+from horizon.edges import Segments
 from horizon.geometry import GeometryError
+from horizon.motion import Epipole
 from service.auth import key_is_valid, request_key
 from service.connection import Disconnected
 from service.context import ServiceContext
@@ -58,6 +60,10 @@ from service.registry import (
 from service.stream import UNSET, StreamState
 
 logger = logging.getLogger("service.stream")
+
+
+async def _none() -> None:
+    """Nothing, awaited beside the model step when a frame has no segments or epipole to find."""
 
 
 class StreamSession:
@@ -262,7 +268,8 @@ class StreamSession:
         return asyncio.ensure_future(
             loop.run_in_executor(
                 self.context.decode_pool,
-                lambda: engine.prepare_encoded(data, header, reduce, shape, edges, motion),
+                # the segments are found later, while the model steps (see _process_frame)
+                lambda: engine.prepare_encoded(data, header, reduce, shape, edges, motion, True),
             )
         )
 
@@ -314,7 +321,7 @@ class StreamSession:
             fit = self.context.engine.fit_for(prepared.width, prepared.height, shape)
             if (
                 prepared.fit != fit
-                or (stream.uses_edges and prepared.segments is None)
+                or (stream.uses_edges and prepared.edge_grey is None)
                 or (stream.uses_motion and prepared.motion is None)
             ):
                 prepared = await self._decode(item, shape)
@@ -325,21 +332,28 @@ class StreamSession:
             return
         decoded_at = time.perf_counter()
         step = self.context.scheduler.step(prepared.image, stream.state_for(prepared.input_size))
-        point = None
+        loop = asyncio.get_running_loop()
+        # The segments and the epipole on the decode pool while the model steps (they read,
+        # never change, the stream; nothing else of this stream runs until this frame is
+        # answered).
+        lines: Awaitable[Segments | None]
+        travel: Awaitable[Epipole | None]
+        if stream.uses_edges and prepared.edge_grey is not None:
+            lines = loop.run_in_executor(self.context.decode_pool, prepared.find_segments)
+        else:
+            lines = _none()
         if stream.uses_motion and prepared.motion is not None:
-            # the epipole on the decode pool while the model steps (it reads, never changes,
-            # the stream; nothing else of this stream runs until this frame is answered)
             grey = prepared.motion
-            travel = asyncio.get_running_loop().run_in_executor(
+            travel = loop.run_in_executor(
                 self.context.decode_pool, lambda: stream.epipole_for(grey)
             )
-            result, point = await asyncio.gather(step, travel)
         else:
-            result = await step
+            travel = _none()
+        result, segments, point = await asyncio.gather(step, lines, travel)
         stepped_at = time.perf_counter()
         try:
             estimate = stream.observe(
-                item.frame, prepared.fit, result, prepared.segments, prepared.motion, point
+                item.frame, prepared.fit, result, segments, prepared.motion, point
             )
         except GeometryError as exc:
             self.consecutive_errors += 1

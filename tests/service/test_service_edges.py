@@ -95,6 +95,27 @@ def test_a_reduced_jpeg_decode_gives_segments_in_the_sent_pixels(
     assert [edge_reduction(w) for w in (1242, 1920, 2560, 500)] == [2, 2, 4, 1]
 
 
+@pytest.mark.parametrize("kind", ["jpeg", "png"])
+def test_deferred_segments_are_the_segments(toy_models: dict[str, Path], kind: str) -> None:
+    # The session finds a frame's segments while the model steps: the same ones, in sent pixels.
+    engine = Engine(toy_models["temporal"])
+    (rgb,) = drawn_frames(1, scale=2)  # 1280x480: a JPEG decodes at 1/2, a PNG whole
+    data = encode(rgb, ".jpg" if kind == "jpeg" else ".png", quality=95)
+    header = ImageHeader(kind, 1280, 480)
+    now = engine.prepare_encoded(data, header, edges=True, motion=True)
+    later = engine.prepare_encoded(data, header, edges=True, motion=True, defer_edges=True)
+    assert later.segments is None and later.edge_grey is not None and now.segments is not None
+    assert later.edge_reduction == (2 if kind == "jpeg" else 1)
+    found = later.find_segments()
+    assert len(found) == len(now.segments) >= 5
+    np.testing.assert_array_equal(found.a, now.segments.a)
+    np.testing.assert_array_equal(found.b, now.segments.b)
+    np.testing.assert_array_equal(later.image, now.image)
+    np.testing.assert_array_equal(later.motion, now.motion)
+    with pytest.raises(ValueError, match="deferred"):
+        now.find_segments()
+
+
 def test_edges_over_real_sockets(toy_models: dict[str, Path]) -> None:
     settings = make_settings(toy_models["temporal"])
     encoded = [encode(f) for f in drawn_frames(3)]
