@@ -15,6 +15,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from horizon.imaging import InputShape
+
 FloatArray = npt.NDArray[np.float64]
 
 
@@ -64,6 +66,9 @@ class TorchPredictor(Predictor):
         self.pad_value = int(getattr(config, "pad_value", 127))
         self.temporal = bool(config.temporal)
         self.chunk = chunk
+        # a run trained content-shaped (horizon train --content-shape): evaluated at its rule
+        trained = self.extra.get("args", {}).get("content_shape")
+        self.input_shape = InputShape(trained[0], int(trained[1])) if trained else None
 
     def predict_sequence(self, frames: Iterator[npt.NDArray[np.uint8]]) -> FloatArray:
         torch = self.torch

@@ -749,6 +749,14 @@ def test_a_content_shaped_run_trains_validates_and_resumes_exactly(
 
     (row,) = score_checkpoints([straight / "last.pt"])
     assert row["score"] == pytest.approx(logged[-1], abs=1e-6)
+    # and `horizon evaluate` of the checkpoint runs it at its rule too
+    from horizon.evaluation import _label_sequences, _predict_model, method_metrics
+    from horizon.predictors import load_predictor
+
+    predictor = load_predictor(straight / "last.pt")
+    raw, _, _ = _predict_model(predictor, str(tiny / "val"), None)
+    sequences = _label_sequences(str(tiny / "val"))
+    assert method_metrics(raw, sequences)["auc_horizon"] == pytest.approx(logged[-1], abs=1e-6)
     run = tmp_path / "resumed"
     assert training.main(_argv(tiny, run, *extra, "--max-steps", "4")) == 0
     assert training.main(_argv(tiny, run, *extra, "--resume")) == 0

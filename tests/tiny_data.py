@@ -19,16 +19,16 @@ def write_tiny_dataset(
     frames: int = 12,
     seed: int = 0,
     level: bool = False,
-    size: tuple[int, int] = (WIDTH, HEIGHT),
+    size: tuple[int, int] | None = None,
 ) -> Path:
-    """``sequences`` folders of ``frames`` random RGB images (``size`` = width, height) with
-    smoothly varying horizons.
+    """``sequences`` folders of ``frames`` random RGB images (``size`` = width, height; default the
+    module's ``WIDTH`` x ``HEIGHT`` when called) with smoothly varying horizons.
 
     Intrinsics: f = 80 px, principal point at the image centre. With ``level=True`` every frame has
     roll = pitch = 0, so the horizon is the line ``y = cy``.
     """
     rng = np.random.default_rng(seed)
-    width, height = size
+    width, height = size or (WIDTH, HEIGHT)
     k = Intrinsics(80.0, 80.0, width / 2.0, height / 2.0)
     for s in range(sequences):
         folder = root / f"seq{s:02d}"

@@ -6,7 +6,6 @@
 # NAME defaults to "fast"; session 21 added the 16:9 crops (the README's and service_check's).
 # A third argument "reuse-default" keeps the default's rows already in runs/fast/eval/default/
 # (session 22; re-run without it after any change to the evaluation or the service's geometry).
-# A content-shaped model is scored as an .onnx (a .pt is evaluated at its reference letterbox).
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
 FAST=${1:-runs/fast/r6_all/last.pt}
