@@ -156,7 +156,7 @@ def _cache_file(cache_dir: Path, predictor: Predictor, spec: str) -> Path | None
         return None
     stat = Path(source).stat()
     text = f"{Path(source).resolve()}|{stat.st_size}|{stat.st_mtime_ns}|{Path(spec).resolve()}"
-    rule = getattr(predictor, "input_shape", None)
+    rule = predictor.input_shape
     if rule is not None:  # content-shaped: frames fitted per sequence (older caches letterboxed)
         text += f"|{rule}"
     return cache_dir / f"{hashlib.sha1(text.encode()).hexdigest()[:20]}.npz"
@@ -183,7 +183,7 @@ def _predict_model(
         predictor.input_height,
         predictor.fit,
         predictor.pad_value,
-        getattr(predictor, "input_shape", None),
+        predictor.input_shape,
     ):
         if sequence.name in cached:
             normalized = cached[sequence.name]

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -149,6 +150,25 @@ class InputShape:
         else:
             scale = math.sqrt(self.target / (frame_width * frame_height))
         return self._side(frame_width * scale), self._side(frame_height * scale)
+
+    @classmethod
+    def from_option(cls, option: Sequence[Any] | None) -> InputShape | None:
+        """``[MODE, TARGET]`` (``horizon train --content-shape``, as a checkpoint records it) as a
+        rule with the default stride and sides; None for an empty or missing option.
+
+        Raises:
+            InputShapeError: for a malformed mode or target.
+        """
+        if not option:
+            return None
+        if len(option) != 2:
+            raise InputShapeError(f"a content shape is MODE TARGET, got {list(option)}")
+        mode, target = option
+        try:
+            value = int(target)
+        except ValueError as exc:
+            raise InputShapeError(f"a content shape's target is a number, got {target!r}") from exc
+        return cls(str(mode), value)
 
     def accepts(self, width: int, height: int) -> bool:
         """Whether the model runs at ``width x height`` (stride multiples within the bounds)."""

@@ -34,6 +34,8 @@ class Predictor:
     fit: str
     pad_value: int
     temporal: bool
+    # a content-shaped model's rule: evaluation fits each sequence as a service stream would
+    input_shape: InputShape | None = None
 
     def predict_sequence(self, frames: Iterator[npt.NDArray[np.uint8]]) -> FloatArray:
         """``(T, 2)`` offsets and slopes for the frames of one sequence, in order, state carried.
@@ -67,8 +69,7 @@ class TorchPredictor(Predictor):
         self.temporal = bool(config.temporal)
         self.chunk = chunk
         # a run trained content-shaped (horizon train --content-shape): evaluated at its rule
-        trained = self.extra.get("args", {}).get("content_shape")
-        self.input_shape = InputShape(trained[0], int(trained[1])) if trained else None
+        self.input_shape = InputShape.from_option(self.extra.get("args", {}).get("content_shape"))
 
     def predict_sequence(self, frames: Iterator[npt.NDArray[np.uint8]]) -> FloatArray:
         torch = self.torch
@@ -125,7 +126,6 @@ class OnnxPredictor(Predictor):
         self.fit = self.metadata.fit
         self.pad_value = self.metadata.pad_value
         self.temporal = self.metadata.temporal
-        # a content-shaped model's rule: evaluation then fits each sequence as a stream would
         self.input_shape = self.metadata.input_shape
         self.image_input = IMAGE_INPUT
         self.outputs = [OFFSET_OUTPUT, SLOPE_OUTPUT]

@@ -358,35 +358,39 @@ def _int8(args: argparse.Namespace, model: Any, report: dict[str, Any]) -> bool:
 
 
 def input_shape_of(
-    args: argparse.Namespace, model: Any, trained: list[str] | None = None
+    args: argparse.Namespace, model: Any, trained_option: list[str] | None = None
 ) -> InputShape | None:
-    """The shape rule the arguments ask for (``None`` without ``--content-shaped``); ``trained``:
-    the ``[MODE, TARGET]`` the checkpoint was trained at (``horizon train --content-shape``), the
-    default rule, and one a fixed-shape export may not drop.
+    """The shape rule the arguments ask for (``None`` without ``--content-shaped``);
+    ``trained_option``: the ``[MODE, TARGET]`` the checkpoint was trained at (``horizon train
+    --content-shape``), the default rule, and one a fixed-shape export may not drop.
 
     Raises:
         ExportError: for an invalid rule, or a content-trained checkpoint without
             ``--content-shaped``.
     """
+    try:
+        trained = InputShape.from_option(trained_option)
+    except InputShapeError as exc:
+        raise ExportError(f"the checkpoint's recorded content shape: {exc}") from exc
     if not args.content_shaped:
         if trained:
             raise ExportError(
-                f"this checkpoint trained content-shaped (--content-shape {' '.join(trained)}): "
-                "a fixed-shape export would show it frames at another scale; add "
-                "--content-shaped (its rule is the default)"
+                f"this checkpoint trained content-shaped (--content-shape {trained.mode} "
+                f"{trained.target}): a fixed-shape export would show it frames at another scale; "
+                "add --content-shaped (its rule is the default)"
             )
         return None
     config = model.config
     width, height = int(config.input_width), int(config.input_height)
-    mode = args.shape_mode or (trained[0] if trained else "width")
+    mode = args.shape_mode or (trained.mode if trained else "width")
     target = args.shape_target
-    if not target and trained and trained[0] == mode:
-        target = int(trained[1])
+    if not target and trained and trained.mode == mode:
+        target = trained.target
     target = target or (width if mode == "width" else width * height)
-    if trained and (mode, target) != (trained[0], int(trained[1])):
+    if trained and (mode, target) != (trained.mode, trained.target):
         print(
             f"note: exporting with rule {mode} {target}; the checkpoint trained at "
-            f"{' '.join(trained)}",
+            f"{trained.mode} {trained.target}",
             file=sys.stderr,
         )
     try:

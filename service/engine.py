@@ -256,20 +256,17 @@ class Engine:
         shape: Shape | None = None,
         edges: bool = False,
         motion: bool = False,
-        defer_edges: bool = False,
     ) -> PreparedFrame:
         """Decode an encoded frame (at reduced scale where the fit shrinks it) and fit it;
-        ``shape`` as in :meth:`fit_for`; ``edges``: also find its line segments (``defer_edges``:
-        only keep what :meth:`PreparedFrame.find_segments` needs); ``motion``: also keep its grey
-        frame for :mod:`horizon.motion`.
+        ``shape`` as in :meth:`fit_for`; ``edges``: also keep what
+        :meth:`PreparedFrame.find_segments` needs; ``motion``: also keep its grey frame for
+        :mod:`horizon.motion`.
 
         Raises:
             BadImage: the bytes do not decode, or decode to another size than the header's.
         """
         fit = self.fit_for(header.width, header.height, shape)
-        return prepare_encoded(
-            data, header, fit, self.metadata.pad_value, reduce, edges, motion, defer_edges
-        )
+        return prepare_encoded(data, header, fit, self.metadata.pad_value, reduce, edges, motion)
 
     def run(
         self, images: Sequence[UInt8Image], states: Sequence[RecurrentState]

@@ -52,13 +52,11 @@ class PreparedFrame:
         fit: how the *sent* image maps into ``image`` (see :class:`horizon.geometry.ImageFit`).
         width, height: size of the image that was sent, pixels.
         reduction: the integer factor the frame was reduced by before the resample (1: none).
-        segments: the sent image's line segments in its pixels (:mod:`horizon.edges`), when asked
-            for; None otherwise.
         motion: the frame in grey at most :data:`horizon.motion.WIDTH` wide (what
             :func:`horizon.motion.epipole` tracks), when asked for; None otherwise.
-        edge_grey: with the segments deferred (``prepare_encoded(..., defer_edges=True)``), the
-            grey frame they are to be found in (:meth:`find_segments`), decoded
-            ``edge_reduction`` times smaller than the sent one; None otherwise.
+        edge_grey: the grey frame its line segments are found in (:meth:`find_segments`, so a
+            caller can find them while the model steps), decoded ``edge_reduction`` times smaller
+            than the sent one, when edges were asked for; None otherwise.
     """
 
     image: UInt8Image
@@ -66,20 +64,15 @@ class PreparedFrame:
     width: int
     height: int
     reduction: int = 1
-    segments: Segments | None = None
     motion: UInt8Image | None = None
     edge_grey: UInt8Image | None = None
     edge_reduction: int = 1
 
-    def find_segments(self) -> Segments:
-        """The deferred segments (in the sent image's pixels), what ``edges=True`` would have
-        given at once.
-
-        Raises:
-            ValueError: when the frame was prepared without deferred edges.
-        """
+    def find_segments(self) -> Segments | None:
+        """The sent image's line segments in its pixels (:mod:`horizon.edges`); None when the
+        frame was prepared without edges."""
         if self.edge_grey is None:
-            raise ValueError("this frame was prepared without deferred edges")
+            return None
         return segments_of(self.edge_grey, self.edge_reduction)
 
     @property
@@ -110,8 +103,7 @@ def edge_reduction(width: int, target: int = DETECT_WIDTH) -> int:
 
 def motion_of(image: UInt8Image, bgr: bool = False) -> UInt8Image:
     """A decoded RGB (or ``bgr``) frame in grey, at most :data:`horizon.motion.WIDTH` wide."""
-    code = cv2.COLOR_BGR2GRAY if bgr else cv2.COLOR_RGB2GRAY
-    return travel.reduce(np.asarray(cv2.cvtColor(image, code), dtype=np.uint8))
+    return travel.reduce(_grey(image, bgr))
 
 
 def reduction_for(fit: ImageFit) -> int:
@@ -205,14 +197,19 @@ def prepare_rgb(
     edges: bool = False,
     motion: bool = False,
 ) -> PreparedFrame:
-    """Fit a decoded RGB ``(H, W, 3)`` frame to the model input (and find its segments when
-    ``edges``, its grey frame for :mod:`horizon.motion` when ``motion``)."""
+    """Fit a decoded RGB ``(H, W, 3)`` frame to the model input (and keep its grey frame for
+    its segments when ``edges``, for :mod:`horizon.motion` when ``motion``)."""
     height, width = rgb.shape[:2]
     k = reduction_for(fit) if reduce else 1
     fitted = fit_pixels(rgb, fit, pad_value, reduce)
-    segments = segments_of(rgb) if edges else None
+    edge_grey = _grey(rgb, bgr=False) if edges else None
     grey = motion_of(rgb) if motion else None
-    return PreparedFrame(np.ascontiguousarray(fitted), fit, width, height, k, segments, grey)
+    return PreparedFrame(np.ascontiguousarray(fitted), fit, width, height, k, grey, edge_grey)
+
+
+def _grey(image: UInt8Image, bgr: bool) -> UInt8Image:
+    code = cv2.COLOR_BGR2GRAY if bgr else cv2.COLOR_RGB2GRAY
+    return np.asarray(cv2.cvtColor(image, code), dtype=np.uint8)
 
 
 def prepare_encoded(
@@ -223,13 +220,11 @@ def prepare_encoded(
     reduce: bool = True,
     edges: bool = False,
     motion: bool = False,
-    defer_edges: bool = False,
 ) -> PreparedFrame:
     """Decode (at reduced scale where it pays) and fit an encoded frame; ``fit`` is the sent size's.
-    With ``edges``, also the frame's line segments, with ``motion`` its grey frame for
-    :mod:`horizon.motion` (both from the image as decoded). ``defer_edges`` keeps only the grey
-    frame the segments are found in (:meth:`PreparedFrame.find_segments`, the same segments), so
-    the caller can find them while the model steps.
+    With ``edges``, also keep the grey frame its line segments are found in
+    (:meth:`PreparedFrame.find_segments`), with ``motion`` its grey frame for
+    :mod:`horizon.motion` (both from the image as decoded).
 
     Raises:
         BadImage: the bytes do not decode, or decode to another size than the header's.
@@ -239,7 +234,7 @@ def prepare_encoded(
         k = min(k, edge_reduction(header.width))
     if motion:  # and the tracks at least horizon.motion.WIDTH
         k = min(k, edge_reduction(header.width, travel.WIDTH))
-    segments = grey = edge_grey = None
+    grey = edge_grey = None
     if k > 1 and header.format == "jpeg":
         decoded = decode_bgr(data, header, reduction=k)
         fitted = warp_reduced(decoded, fit, k, pad_value)
@@ -248,13 +243,9 @@ def prepare_encoded(
         decoded = decode_bgr(data, header)
         fitted = fit_pixels(decoded, fit, pad_value, reduce)
         decoded_at = 1
-    if edges and defer_edges:
-        edge_grey = np.asarray(cv2.cvtColor(decoded, cv2.COLOR_BGR2GRAY), dtype=np.uint8)
-    elif edges:
-        segments = segments_of(decoded, decoded_at, bgr=True)
+    if edges:
+        edge_grey = _grey(decoded, bgr=True)
     if motion:
         grey = motion_of(decoded, bgr=True)
     rgb = np.ascontiguousarray(cv2.cvtColor(fitted, cv2.COLOR_BGR2RGB), dtype=np.uint8)
-    return PreparedFrame(
-        rgb, fit, header.width, header.height, k, segments, grey, edge_grey, decoded_at
-    )
+    return PreparedFrame(rgb, fit, header.width, header.height, k, grey, edge_grey, decoded_at)

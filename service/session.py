@@ -269,7 +269,7 @@ class StreamSession:
             loop.run_in_executor(
                 self.context.decode_pool,
                 # the segments are found later, while the model steps (see _process_frame)
-                lambda: engine.prepare_encoded(data, header, reduce, shape, edges, motion, True),
+                lambda: engine.prepare_encoded(data, header, reduce, shape, edges, motion),
             )
         )
 

@@ -155,3 +155,11 @@ def test_malformed_metadata_entries_are_rejected() -> None:
         InputShape.from_metadata_json("{")
     with pytest.raises(InputShapeError, match="positive"):
         WIDTH_448.choose(0, 10)
+
+
+def test_a_recorded_content_shape_option_reads_as_a_rule() -> None:
+    assert InputShape.from_option(["area", "30720"]) == InputShape("area", 30720)
+    assert InputShape.from_option(None) is None and InputShape.from_option([]) is None
+    for bad in (["height", "9"], ["area", "lots"], ["width"]):
+        with pytest.raises(InputShapeError):
+            InputShape.from_option(bad)

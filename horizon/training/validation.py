@@ -86,10 +86,7 @@ def content_rule(option: Sequence[str] | None) -> InputShape | None:
     Raises:
         TrainingError: a malformed mode or target.
     """
-    if not option:
-        return None
-    mode, target = option
     try:
-        return InputShape(mode, int(target))
-    except (ValueError, InputShapeError) as exc:
-        raise TrainingError(f"--content-shape {mode} {target}: {exc}") from exc
+        return InputShape.from_option(option)
+    except InputShapeError as exc:
+        raise TrainingError(f"--content-shape: {exc}") from exc

@@ -85,35 +85,29 @@ def test_a_reduced_jpeg_decode_gives_segments_in_the_sent_pixels(
     header = ImageHeader("jpeg", 2560, 960)
     prepared = engine.prepare_encoded(data, header, reduce=True, edges=True)
     assert prepared.reduction == 4  # 640 wide: the detector's width, not 320
-    assert prepared.segments is not None and prepared.segments.a.max() > 1280
+    segments = prepared.find_segments()
+    assert segments is not None and segments.a.max() > 1280
     k4 = Intrinsics(K.fx * 4, K.fy * 4, (K.cx + 0.5) * 4 - 0.5, (K.cy + 0.5) * 4 - 0.5)
-    found = residual_roll(prepared.segments, TRUE.up(), k4.matrix())
+    found = residual_roll(segments, TRUE.up(), k4.matrix())
     assert found is not None and abs(found[0]) < 0.3
-    assert engine.prepare_encoded(data, header, reduce=True).segments is None
+    assert engine.prepare_encoded(data, header, reduce=True).find_segments() is None
     assert engine.prepare_encoded(data, header, reduce=True).reduction == 8
     # KITTI's 1242 decodes at 621 (>= 90 % of 640), 1080p at 960, a small frame whole
     assert [edge_reduction(w) for w in (1242, 1920, 2560, 500)] == [2, 2, 4, 1]
 
 
-@pytest.mark.parametrize("kind", ["jpeg", "png"])
-def test_deferred_segments_are_the_segments(toy_models: dict[str, Path], kind: str) -> None:
-    # The session finds a frame's segments while the model steps: the same ones, in sent pixels.
+def test_a_sent_png_gives_the_segments_of_the_decoded_frame(toy_models: dict[str, Path]) -> None:
+    # The session finds an encoded frame's segments while the model steps; process_frame finds
+    # those of a decoded one: a lossless frame gives both paths the same segments.
     engine = Engine(toy_models["temporal"])
-    (rgb,) = drawn_frames(1, scale=2)  # 1280x480: a JPEG decodes at 1/2, a PNG whole
-    data = encode(rgb, ".jpg" if kind == "jpeg" else ".png", quality=95)
-    header = ImageHeader(kind, 1280, 480)
-    now = engine.prepare_encoded(data, header, edges=True, motion=True)
-    later = engine.prepare_encoded(data, header, edges=True, motion=True, defer_edges=True)
-    assert later.segments is None and later.edge_grey is not None and now.segments is not None
-    assert later.edge_reduction == (2 if kind == "jpeg" else 1)
-    found = later.find_segments()
-    assert len(found) == len(now.segments) >= 5
-    np.testing.assert_array_equal(found.a, now.segments.a)
-    np.testing.assert_array_equal(found.b, now.segments.b)
-    np.testing.assert_array_equal(later.image, now.image)
-    np.testing.assert_array_equal(later.motion, now.motion)
-    with pytest.raises(ValueError, match="deferred"):
-        now.find_segments()
+    (rgb,) = drawn_frames(1, scale=2)  # 1280x480
+    sent = engine.prepare_encoded(encode(rgb), ImageHeader("png", 1280, 480), edges=True)
+    decoded = engine.prepare(rgb, edges=True)
+    found, expected = sent.find_segments(), decoded.find_segments()
+    assert found is not None and expected is not None and len(found) == len(expected) >= 5
+    np.testing.assert_array_equal(found.a, expected.a)
+    np.testing.assert_array_equal(found.b, expected.b)
+    np.testing.assert_array_equal(found.a, find_segments(rgb).a)
 
 
 def test_edges_over_real_sockets(toy_models: dict[str, Path]) -> None:
