@@ -522,26 +522,32 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         variants[name] = {**env, **dict(p.split("=", 1) for p in pairs.split(",") if p)}
     results["variants"] = variants
 
-    # The engine's own best: onnxruntime with and without spinning (the server runs without).
-    bench_engines = (
-        []
-        if args.no_engine
-        else [
-            Engine(args.model, intra_op_threads=args.threads, intra_op_spinning=spin)
-            for spin in (True, False)
-        ]
-    )
+    # The engine's own best, for each variant's model: onnxruntime with and without spinning (the
+    # server runs without), so a case's "x engine beside" is against the model it served.
+    def variant_model(settings: dict[str, str]) -> Path:
+        return Path(settings.get("MODEL", args.model)).resolve()
 
-    def engine_beside() -> dict[str, Any] | None:
-        if not bench_engines:
+    bench_engines: dict[Path, list[Engine]] = {}
+    if not args.no_engine:
+        for settings in variants.values():
+            model = variant_model(settings)
+            if model not in bench_engines:
+                bench_engines[model] = [
+                    Engine(model, intra_op_threads=args.threads, intra_op_spinning=spin)
+                    for spin in (True, False)
+                ]
+
+    def engine_beside(model: Path) -> dict[str, Any] | None:
+        if model not in bench_engines:
             return None
         runs = [
-            engine_best(args.model, args.threads, (1, 8), 0.6, e, 8, frame=size)
-            for e in bench_engines
+            engine_best(model, args.threads, (1, 8), 0.6, e, 8, frame=size)
+            for e in bench_engines[model]
         ]
         best = max(runs, key=lambda r: r["best_fps"])
         return {
             **best,
+            "model": str(model),
             "batch1_ms": min(r["batch1_ms"] for r in runs),
             "paced_batch1_ms_median": min(r["paced_batch1_ms_median"] for r in runs),
             "sustained_fps": max(r["sustained_fps"] for r in runs),
@@ -553,7 +559,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             await run_case(url, frames, 1, args.rate, 2.0, args.drop_policy, None)  # warm up
         for streams in args.streams:
             for name, (url, pid) in servers.items():
-                beside = engine_beside()
+                beside = engine_beside(variant_model(variants[name]))
                 case = await run_case(
                     url, frames, streams, args.rate, args.seconds, args.drop_policy, pid
                 )

@@ -40,3 +40,26 @@ def test_the_load_benchmark_runs_on_synthetic_frames(
     assert case["unanswered"] == 0 and case["errors"] == 0
     assert case["rss_mib"] and case["server_cpu_s_per_answered"] is not None
     assert set(case["server_parts_mean_ms"]) == {"queued", "decode", "model", "answer"}
+
+
+def test_each_variant_is_set_beside_the_engine_of_the_model_it_serves(
+    toy_models: dict[str, Path],
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    load_script: Callable[[str], ModuleType],
+) -> None:
+    bench = load_script("bench/load.py")
+    monkeypatch.setattr(bench, "KITTI_FRAMES", tmp_path / "absent")
+    other = toy_models["stateless"]
+    results = bench.main(
+        [
+            "--model", str(toy_models["temporal"]), "--streams", "1", "--seconds", "0.5",
+            "--frames", "2", "--threads", "1", "--variant", "main:",
+            "--variant", f"other:MODEL={other}", "--json", str(tmp_path / "load.json"),
+        ]
+    )  # fmt: skip
+    beside = {case["variant"]: case["engine_beside"]["model"] for case in results["cases"]}
+    assert beside == {
+        "main": str(toy_models["temporal"].resolve()),
+        "other": str(other.resolve()),
+    }
