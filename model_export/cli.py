@@ -22,7 +22,8 @@ stride) and records the shape rule (:class:`horizon.imaging.InputShape`) in its 
 A quantisation-aware checkpoint (``horizon train --qat``) exports as a QDQ int8 graph whose whole
 trunk onnxruntime runs as ``QLinearConv`` (:mod:`model_export.qat`); ``--verify`` checks it against
 the torch fake-quant model and counts the int8 kernels, ``--qat-compare FP32.onnx`` measures its
-lines (AUC on ``--eval-frames``) and speed against an fp32 file::
+lines (AUC on ``--eval-frames``, at the reference shape) and speed against an fp32 file; with
+``--content-shaped`` it is content-shaped as an fp32 export is, parity checked at each shape::
 
     horizon export --checkpoint runs/qat/default_qat/ema.pt --out runs/qat/default_qat.onnx \
         --verify --qat-compare models/default.onnx --eval-frames data_cache/kitti/paper:400
@@ -34,6 +35,7 @@ import argparse
 import dataclasses
 import json
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -433,17 +435,33 @@ def verify_shapes(args: argparse.Namespace, input_shape: InputShape) -> list[tup
     return list(dict.fromkeys(shapes))
 
 
+def _shaped(input_shape: InputShape | None) -> str:
+    """How the export line describes a content shape rule (nothing for a fixed shape)."""
+    if input_shape is None:
+        return ""
+    return (
+        f"; content-shaped ({input_shape.mode} {input_shape.target}, stride {input_shape.stride}, "
+        f"sides {input_shape.min_side}..{input_shape.max_side})"
+    )
+
+
 def _verify_content(
-    args: argparse.Namespace, model: Any, path: Path, shapes: list[tuple[int, int]]
+    args: argparse.Namespace,
+    model: Any,
+    path: Path,
+    shapes: list[tuple[int, int]],
+    check: Callable[..., Any] | None = None,
 ) -> tuple[bool, dict[str, Any]]:
-    """Parity of a content-shaped file at each of ``shapes`` (frames stretched to each)."""
+    """Parity of a content-shaped file at each of ``shapes`` (frames stretched to each); ``check``
+    as :func:`model_export.parity.check_parity_shapes` takes it (a QAT file's is
+    :func:`model_export.qat.check_qat_parity`)."""
     frames = {}
     sources: dict[str, list[str]] = {}
     for width, height in shapes:
         frame_set = default_frames(args.verify_steps, width, height, "resize")
         frames[(width, height)] = frame_set.frames[: max(args.verify_steps, 1)]
         sources[f"{width}x{height}"] = frame_set.sources
-    reports = check_parity_shapes(model, path, frames, threads=args.threads or None)
+    reports = check_parity_shapes(model, path, frames, threads=args.threads or None, check=check)
     document: dict[str, Any] = {}
     for (width, height), report in reports.items():
         print(f"content shape {width}x{height}: {report.format()}")
@@ -472,11 +490,6 @@ def _refuse_with_qat(args: argparse.Namespace) -> None:
         raise ExportError(
             "--int8 quantises an fp32 export after training; a QAT checkpoint exports as int8 "
             "itself (QDQ): drop --int8"
-        )
-    if args.content_shaped:
-        raise ExportError(
-            "--content-shaped with a QAT checkpoint is not supported yet: export it at its "
-            "fixed input size"
         )
     if args.triton_repo:
         raise ExportError(
@@ -529,18 +542,22 @@ def _qat_compare(args: argparse.Namespace, model: Any, path: Path, report: dict[
     onnx.save_model(proto, str(path))
 
 
-def _run_qat(args: argparse.Namespace, model: Any, metadata: Any) -> int:
-    """Export a QAT checkpoint as QDQ int8, verify it and compare it; returns the exit status."""
+def _run_qat(
+    args: argparse.Namespace, model: Any, metadata: Any, input_shape: InputShape | None
+) -> int:
+    """Export a QAT checkpoint as QDQ int8 (content-shaped under ``input_shape``), verify it and
+    compare it; returns the exit status."""
     from model_export.qat import check_qat_parity, export_qat_step, int8_kernels
 
-    path = export_qat_step(model, args.out, metadata, opset=args.opset)
+    shapes = verify_shapes(args, input_shape) if args.verify and input_shape else []
+    path = export_qat_step(model, args.out, metadata, opset=args.opset, input_shape=input_shape)
     kernels = int8_kernels(path)
     print(
         f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB): {metadata.preset} QAT int8 (QDQ), "
         f"{metadata.input_width}x{metadata.input_height} {metadata.fit}, {len(metadata.states)} "
-        f"state tensors, opset {args.opset}; onnxruntime runs {kernels.qlinear_convs} convs as "
-        f"int8 (QLinearConv), {kernels.float_convs} fp32 ({len(kernels.float_trunk_convs)} of "
-        "them in the trunk)"
+        f"state tensors, opset {args.opset}{_shaped(input_shape)}; onnxruntime runs "
+        f"{kernels.qlinear_convs} convs as int8 (QLinearConv), {kernels.float_convs} fp32 "
+        f"({len(kernels.float_trunk_convs)} of them in the trunk)"
     )
     report: dict[str, Any] = {
         "onnx": str(path),
@@ -566,6 +583,13 @@ def _run_qat(args: argparse.Namespace, model: Any, metadata: Any) -> int:
         if not parity.passed:
             print("parity with the torch fake-quant model FAILED", file=sys.stderr)
             status = 1
+        if shapes:
+            passed, report["parity_shapes"] = _verify_content(
+                args, model, path, shapes, check_qat_parity
+            )
+            if not passed:
+                print("parity at a content shape FAILED", file=sys.stderr)
+                status = 1
     if args.qat_compare:
         _qat_compare(args, model, path, report)
     report_path = args.report or path.with_name(f"{path.stem}.export.json")
@@ -588,15 +612,15 @@ def run(args: argparse.Namespace) -> int:
     model, training = _load_model(args)
     training["exporter"] = {"exporter": EXPORTER, "opset": args.opset, "torch": torch.__version__}
     metadata = build_metadata(model, training=training, metrics=metrics_summary(args.metrics_json))
+    input_shape = input_shape_of(args, model, training.get("args", {}).get("content_shape"))
     if getattr(model.config, "qat", False):
         _refuse_with_qat(args)
-        return _run_qat(args, model, metadata)
+        return _run_qat(args, model, metadata, input_shape)
     if args.qat_compare:
         raise ExportError(
             "--qat-compare compares a QAT checkpoint's int8 export; this checkpoint is not "
             "quantisation-aware (horizon train --qat makes one)"
         )
-    input_shape = input_shape_of(args, model, training.get("args", {}).get("content_shape"))
     shapes = verify_shapes(args, input_shape) if args.verify and input_shape else []
     path = export_step_onnx(
         model, args.out, metadata=metadata, opset=args.opset, input_shape=input_shape
@@ -605,16 +629,10 @@ def run(args: argparse.Namespace) -> int:
         "onnx": str(path),
         "metadata": json.loads(metadata_json(metadata, input_shape)),
     }
-    shaped = (
-        f"; content-shaped ({input_shape.mode} {input_shape.target}, stride {input_shape.stride}, "
-        f"sides {input_shape.min_side}..{input_shape.max_side})"
-        if input_shape
-        else ""
-    )
     print(
         f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB): {metadata.preset}, "
         f"{metadata.input_width}x{metadata.input_height} {metadata.fit}, "
-        f"{len(metadata.states)} state tensors, opset {args.opset}{shaped}"
+        f"{len(metadata.states)} state tensors, opset {args.opset}{_shaped(input_shape)}"
     )
     status = 0
     if args.verify:

@@ -23,8 +23,9 @@ from __future__ import annotations
 
 import copy
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -250,11 +251,15 @@ def check_parity_shapes(
     streams: int = 2,
     tolerance: float = FP32_TOLERANCE,
     threads: int | None = None,
-) -> dict[tuple[int, int], ParityReport]:
+    check: Callable[..., Any] | None = None,
+) -> dict[tuple[int, int], Any]:
     """:func:`check_parity` of a content-shaped file at several shapes, one report per shape.
 
     Args:
         frames: per ``(width, height)``, a sequence (T, height, width, 3) at that shape.
+        check: another check of one sequence, ``check(model, onnx_path, frames, streams=,
+            threads=)`` with its own tolerance (a QAT file's
+            :func:`model_export.qat.check_qat_parity`); its reports are returned.
 
     Raises:
         ValueError: when a sequence's size is not the shape it is filed under.
@@ -265,7 +270,12 @@ def check_parity_shapes(
             raise ValueError(
                 f"frames filed under {width}x{height} are {sequence.shape[2]}x{sequence.shape[1]}"
             )
-        reports[(width, height)] = check_parity(
-            model, onnx_path, sequence, streams=streams, tolerance=tolerance, threads=threads
-        )
+        if check is not None:
+            reports[(width, height)] = check(
+                model, onnx_path, sequence, streams=streams, threads=threads
+            )
+        else:
+            reports[(width, height)] = check_parity(
+                model, onnx_path, sequence, streams=streams, tolerance=tolerance, threads=threads
+            )
     return reports

@@ -35,6 +35,7 @@ import onnxruntime as ort
 from onnxscript import opset18
 from torch import nn
 
+from horizon.imaging import InputShape
 from horizon.model_metadata import OFFSET_OUTPUT, SLOPE_OUTPUT, ModelMetadata
 from horizon.models import quantized
 from model_export.onnx_export import (
@@ -109,6 +110,7 @@ def export_qat_step(
     metadata: ModelMetadata,
     *,
     opset: int = DEFAULT_OPSET,
+    input_shape: InputShape | None = None,
 ) -> Path:
     """Export one step of a calibrated QAT network as a QDQ int8 graph.
 
@@ -118,6 +120,10 @@ def export_qat_step(
         metadata: the fp32 export's metadata for ``model``; the file gets it with ``precision``
             ``int8`` and :func:`quantization_summary` under ``training["quantization"]``.
         opset: ONNX opset (>= 18).
+        input_shape: export content-shaped with this shape rule (a dynamic height and width,
+            as :func:`model_export.onnx_export.export_step_onnx`); ``None`` fixes the input at
+            the model's size. The quantisation is per tensor, so one set of ranges serves
+            every shape.
 
     Raises:
         ExportError: when the model is not quantisation-aware or not calibrated, or the export
@@ -134,7 +140,12 @@ def export_qat_step(
     try:
         with quantized.export_mode(model):
             return export_step_onnx(
-                model, path, metadata=int8_meta, opset=opset, translations=translations()
+                model,
+                path,
+                metadata=int8_meta,
+                opset=opset,
+                input_shape=input_shape,
+                translations=translations(),
             )
     except ModelError as exc:
         raise ExportError(str(exc)) from exc

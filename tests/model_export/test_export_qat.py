@@ -9,10 +9,12 @@ import onnx
 import pytest
 import torch
 
+from horizon.imaging import InputShape
 from horizon.models import create_model, quantized, save_checkpoint
 from model_export import cli
 from model_export.frames import synthetic_frames
-from model_export.onnx_export import build_metadata, read_metadata
+from model_export.onnx_export import build_metadata, read_input_shape, read_metadata
+from model_export.parity import compare, cpu_session, onnx_trace
 from model_export.qat import (
     check_qat_parity,
     export_qat_step,
@@ -28,16 +30,22 @@ TRUNK_CONVS = 49  # stem, 16 MBConv blocks (the first without expansion), the 1x
 RECURRENT_CONVS = 4  # two ConvLSTM layers: gates and output projection
 
 
-@pytest.fixture(scope="module")
-def qat_model() -> torch.nn.Module:
+def calibrated(width: int, height: int) -> torch.nn.Module:
+    """A tiny QAT network at ``width x height``, its ranges observed on 8 synthetic frames."""
     torch.manual_seed(0)
-    model = create_model("naive_effnet", **TINY, qat=True).eval()
-    frames, _ = synthetic_frames(8, 64, 32)
-    batch = torch.from_numpy(frames).permute(0, 3, 1, 2).float().reshape(2, 4, 3, 32, 64)
+    options = {**TINY, "input_width": width, "input_height": height}
+    model = create_model("naive_effnet", **options, qat=True).eval()
+    frames, _ = synthetic_frames(8, width, height)
+    batch = torch.from_numpy(frames).permute(0, 3, 1, 2).float().reshape(2, 4, 3, height, width)
     with quantized.observing(model), torch.no_grad():
         model(batch)
     quantized.freeze(model)
     return model
+
+
+@pytest.fixture(scope="module")
+def qat_model() -> torch.nn.Module:
+    return calibrated(64, 32)
 
 
 @pytest.fixture(scope="module")
@@ -91,7 +99,54 @@ def test_the_export_verb_writes_and_verifies_a_qat_checkpoint(
 
     assert cli.main([*argv[:4], "--int8"]) == 2
     assert "drop --int8" in capsys.readouterr().err
-    assert cli.main([*argv[:4], "--content-shaped"]) == 2
+
+
+@pytest.fixture(scope="module")
+def content_qat(tmp_path_factory: pytest.TempPathFactory) -> tuple[torch.nn.Module, Path, dict]:
+    """A 96x64 QAT network exported content-shaped by the verb (sides of at least two strides,
+    64 pixels for this trunk), its parity checked on synthetic frames; with its report."""
+    folder = tmp_path_factory.mktemp("qat_content")
+    model = calibrated(96, 64)
+    checkpoint = save_checkpoint(folder / "qat.pt", model, epoch=1)
+    out = folder / "qat_content.onnx"
+    argv = ["--checkpoint", str(checkpoint), "--out", str(out), "--verify", "--threads", "1"]
+    argv += ["--content-shaped", "--verify-frames", "synth:4", "--verify-steps", "4"]
+    with pytest.MonkeyPatch.context() as patch:
+        patch.chdir(folder)  # the shapes' parity frames: synthetic, not data_cache's
+        assert cli.main([*argv, "--verify-shapes", "96x64"]) == 0
+        with pytest.raises(cli.ExportError, match="multiple of 32"):
+            cli.run(cli.build_parser().parse_args([*argv, "--verify-shapes", "160x48"]))
+    return model, out, json.loads((folder / "qat_content.export.json").read_text())
+
+
+def test_a_content_shaped_qat_export_is_int8_with_the_rule_and_matches_torch(
+    content_qat: tuple[torch.nn.Module, Path, dict],
+) -> None:
+    _, out, report = content_qat
+    assert report["parity"]["passed"] and report["parity_shapes"]["96x64"]["passed"]
+    assert report["int8_kernels"]["float_trunk_convs"] == []
+    assert read_input_shape(out) == InputShape("width", 96)
+    assert read_metadata(out).precision == "int8"
+
+
+@pytest.mark.parametrize("shape", [(96, 64), (160, 64)])
+def test_the_content_shaped_int8_graph_computes_what_a_fixed_one_at_that_shape_does(
+    content_qat: tuple[torch.nn.Module, Path, dict], shape: tuple[int, int], tmp_path: Path
+) -> None:
+    # The fake-quant ranges are per tensor and the weights do not depend on the input size, so
+    # the same network built at another size exports the fixed graph of that shape.
+    model, content, _ = content_qat
+    width, height = shape
+    options = {**TINY, "input_width": width, "input_height": height}
+    sized = create_model("naive_effnet", **options, qat=True)
+    sized.load_state_dict(model.state_dict())
+    fixed = export_qat_step(sized.eval(), tmp_path / "fixed.onnx", build_metadata(sized))
+    metadata = read_metadata(content)
+    frames, _ = synthetic_frames(6, width, height, seed=9)
+    batches = frames.reshape(3, 2, height, width, 3)
+    traces = [onnx_trace(cpu_session(path, 1), metadata, batches) for path in (content, fixed)]
+    assert compare(*traces).worst == 0.0  # the same kernels on the same numbers
+    assert traces[0].values[metadata.states[0].output].shape[3:] == (height // 32, width // 32)
 
 
 def test_an_uncalibrated_or_float_checkpoint_is_refused(tmp_path: Path) -> None:
