@@ -491,11 +491,6 @@ def _refuse_with_qat(args: argparse.Namespace) -> None:
             "--int8 quantises an fp32 export after training; a QAT checkpoint exports as int8 "
             "itself (QDQ): drop --int8"
         )
-    if args.triton_repo:
-        raise ExportError(
-            "--triton-repo with a QAT checkpoint is not supported yet: write the repository "
-            "from an fp32 export"
-        )
 
 
 def _qat_compare(args: argparse.Namespace, model: Any, path: Path, report: dict[str, Any]) -> None:
@@ -540,6 +535,15 @@ def _qat_compare(args: argparse.Namespace, model: Any, path: Path, report: dict[
     metrics["int8_vs_fp32"] = {"comparison": comparison.to_dict(), "speed": speed}
     set_metadata(proto, dataclasses.replace(meta, metrics=metrics))
     onnx.save_model(proto, str(path))
+
+
+def _triton(path: Path, repository: Path) -> Path:
+    """``--triton-repo``: the Triton model folder of the file written."""
+    from model_export.triton import write_triton_repository
+
+    folder = write_triton_repository(path, repository)
+    print(f"wrote Triton model {folder} (config.pbtxt, 1/model.onnx)")
+    return folder
 
 
 def _run_qat(
@@ -592,6 +596,8 @@ def _run_qat(
                 status = 1
     if args.qat_compare:
         _qat_compare(args, model, path, report)
+    if args.triton_repo:
+        report["triton"] = str(_triton(path, args.triton_repo))
     report_path = args.report or path.with_name(f"{path.stem}.export.json")
     report_path.write_text(json.dumps(report, indent=2, default=str) + "\n")
     print(f"report: {report_path}")
@@ -652,11 +658,7 @@ def run(args: argparse.Namespace) -> int:
     if args.int8:
         _int8(args, model, report)
     if args.triton_repo:
-        from model_export.triton import write_triton_repository
-
-        folder = write_triton_repository(path, args.triton_repo)
-        print(f"wrote Triton model {folder} (config.pbtxt, 1/model.onnx)")
-        report["triton"] = str(folder)
+        report["triton"] = str(_triton(path, args.triton_repo))
     report_path = args.report or path.with_name(f"{path.stem}.export.json")
     report_path.write_text(json.dumps(report, indent=2, default=str) + "\n")
     print(f"report: {report_path}")

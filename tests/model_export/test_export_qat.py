@@ -8,6 +8,7 @@ from pathlib import Path
 import onnx
 import pytest
 import torch
+from sequence_controls import assert_controls_start_and_hold
 
 from horizon.imaging import InputShape
 from horizon.models import create_model, quantized, save_checkpoint
@@ -113,7 +114,8 @@ def content_qat(tmp_path_factory: pytest.TempPathFactory) -> tuple[torch.nn.Modu
     argv += ["--content-shaped", "--verify-frames", "synth:4", "--verify-steps", "4"]
     with pytest.MonkeyPatch.context() as patch:
         patch.chdir(folder)  # the shapes' parity frames: synthetic, not data_cache's
-        assert cli.main([*argv, "--verify-shapes", "96x64"]) == 0
+        triton = ["--triton-repo", str(folder / "triton")]
+        assert cli.main([*argv, "--verify-shapes", "96x64", *triton]) == 0
         with pytest.raises(cli.ExportError, match="multiple of 32"):
             cli.run(cli.build_parser().parse_args([*argv, "--verify-shapes", "160x48"]))
     return model, out, json.loads((folder / "qat_content.export.json").read_text())
@@ -127,6 +129,14 @@ def test_a_content_shaped_qat_export_is_int8_with_the_rule_and_matches_torch(
     assert report["int8_kernels"]["float_trunk_convs"] == []
     assert read_input_shape(out) == InputShape("width", 96)
     assert read_metadata(out).precision == "int8"
+
+
+def test_the_triton_repository_of_a_qat_file_honours_start_and_ready_at_any_shape(
+    content_qat: tuple[torch.nn.Module, Path, dict],
+) -> None:
+    _, out, report = content_qat
+    triton_model = Path(report["triton"]) / "1" / "model.onnx"
+    assert_controls_start_and_hold(triton_model, out, 160, 64)
 
 
 @pytest.mark.parametrize("shape", [(96, 64), (160, 64)])

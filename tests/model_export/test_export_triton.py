@@ -7,14 +7,14 @@ from pathlib import Path
 
 import numpy as np
 import onnx
-import onnxruntime as ort
 import pytest
 from google.protobuf import text_format
+from sequence_controls import assert_controls_start_and_hold, run_graph
 from tritonclient.grpc import model_config_pb2 as pb
 
 from horizon.imaging import InputShape
 from model_export.golden import CONTENT_INPUT_SHAPE, content_frames, golden_frames
-from model_export.onnx_export import read_metadata, session_inputs, zero_state
+from model_export.onnx_export import read_metadata, session_inputs
 from model_export.triton import TritonError, TritonOptions, write_triton_repository
 
 ONNX_TO_TRITON: dict[int, int] = {
@@ -95,31 +95,8 @@ def test_inputs_outputs_and_controls_match_the_graph(repository: Path) -> None:
     assert "horizon" in config.parameters  # the metadata JSON, for Triton clients
 
 
-def _run(path: Path, feed: dict[str, np.ndarray]) -> list[np.ndarray]:
-    session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
-    return [np.asarray(v) for v in session.run(None, feed)]
-
-
 def test_controls_start_and_hold_the_state_exactly(repository: Path, temporal_onnx: Path) -> None:
-    meta = read_metadata(temporal_onnx)
-    rng = np.random.default_rng(0)
-    image = rng.integers(0, 256, (3, 48, 96, 3), dtype=np.uint8)
-    state = [rng.normal(0, 1, (3, *s.shape)).astype(np.float32) for s in meta.states]
-    plain = _run(temporal_onnx, session_inputs(meta, image, state))
-    fresh = _run(temporal_onnx, session_inputs(meta, image, zero_state(meta, 3)))
-    triton_model = repository / "1" / "model.onnx"
-    start = np.array([[0.0], [1.0], [0.0]], np.float32)
-    ready = np.array([[1.0], [1.0], [0.0]], np.float32)
-    got = _run(triton_model, {**session_inputs(meta, image, state), "START": start, "READY": ready})
-    # Slot 0: a running stream, bit-identical to the plain graph.
-    for g, p in zip(got, plain, strict=True):
-        np.testing.assert_array_equal(g[0], p[0])
-    # Slot 1: START replaces the state with zeros.
-    for g, f in zip(got, fresh, strict=True):
-        np.testing.assert_array_equal(g[1], f[1])
-    # Slot 2: not READY, its state passes through untouched.
-    for g, s in zip(got[2:], state, strict=True):
-        np.testing.assert_array_equal(g[2], s[2])
+    assert_controls_start_and_hold(repository / "1" / "model.onnx", temporal_onnx, 96, 48)
 
 
 def test_single_frame_model_gets_the_dynamic_batcher(single_onnx: Path, tmp_path: Path) -> None:
@@ -180,7 +157,7 @@ def test_content_shaped_stream_starts_from_the_initial_state_at_its_shape(
     for step in range(3):
         start = np.full((2, 1), 1.0 if step == 0 else 0.0, np.float32)
         feed = {**session_inputs(meta, frames[step], state), "START": start, "READY": ready}
-        out = _run(content_repository / "1" / "model.onnx", feed)
+        out = run_graph(content_repository / "1" / "model.onnx", feed)
         np.testing.assert_allclose(out[0], golden["omega@96x32"][step], atol=1e-5)
         np.testing.assert_allclose(out[3], golden["c_out_0@96x32"][step], atol=1e-5)
         state = out[2:]
