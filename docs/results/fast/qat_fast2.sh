@@ -10,26 +10,31 @@
 #   3. `horizon evaluate` of the default's four validation sets with f2's fp32 file as a compare
 #      row, and the int8 rule: AUC within 0.5 points of fp32 on every set.
 # Usage: docs/results/fast/qat_fast2.sh [extra train args]; re-run to resume.
+# Session 23: SRC=f5 takes another candidate (runs/fast/$SRC/last.pt and fast.onnx) into
+# runs/fast/${SRC}_qat; EXPORT_ARGS adds export options (f5: --content-shaped, its trained rule):
+#   SRC=f5 EXPORT_ARGS=--content-shaped docs/results/fast/qat_fast2.sh --content-shape area 30720
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
 source docs/results/fast/fast_data.sh  # D9, FAST_DATA, FAST_PROGRESS
-RUN=runs/fast/f2_qat
+SRC=${SRC:-f2}
+RUN=runs/fast/${SRC}_qat
 VAL="data_cache/kitti/paper/2011_09_26_drive_0013 data_cache/odometry/paper/odometry_04_image_2 \
  data_cache/kitti0013_remount8_paper data_cache/odometry04_remount12_paper"
 # shellcheck disable=SC2086
-.venv/bin/horizon train --preset naive_effnet --init-from runs/fast/f2/last.pt --qat \
+.venv/bin/horizon train --preset naive_effnet --init-from "runs/fast/$SRC/last.pt" --qat \
     --qat-calibration-steps 16 --data $FAST_DATA --motion-from $D9 --epochs 6 --clips-per-epoch 480 \
     --batch-sequences 8 --clip-length 4 --optimizer adamw --lr 0.0000125 --warmup-steps 13 \
     --weight-decay 0.01 --clip-grad 5 --state-reset 0.05 --ema 0.98 --seed 32 --workers 1 \
     --threads 2 --preload --cache-mb 1500 --checkpoint-minutes 5 --keep-epochs --quiet --resume \
     --val $FAST_PROGRESS \
     --out "$RUN" "$@"
+# shellcheck disable=SC2086
 .venv/bin/horizon export --checkpoint "$RUN/ema.pt" --out "$RUN/fast_qat.onnx" --verify \
-    --qat-compare runs/fast/f2/fast.onnx --threads 2 \
+    --qat-compare "runs/fast/$SRC/fast.onnx" --threads 2 ${EXPORT_ARGS:-} \
     --eval-frames "${VAL// /,}"
 for data in $VAL; do
     .venv/bin/horizon evaluate --model "$RUN/fast_qat.onnx" --name qat_int8 \
-        --compare fp32=runs/fast/f2/fast.onnx --data "$data" --out "$RUN/eval/$(basename "$data")" \
+        --compare "fp32=runs/fast/$SRC/fast.onnx" --data "$data" --out "$RUN/eval/$(basename "$data")" \
         --max-plots 0 --threads 2 --no-calibration > /dev/null
 done
 .venv/bin/python - "$RUN" <<'PY'
