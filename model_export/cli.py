@@ -481,10 +481,10 @@ def _verify_frames(args: argparse.Namespace, model: Any) -> FrameSet:
 
 
 def _refuse_with_qat(args: argparse.Namespace) -> None:
-    """The options a QAT checkpoint's export does not take, each with what to do instead.
+    """The option a QAT checkpoint's export does not take (``--int8``: it is int8 already).
 
     Raises:
-        ExportError: naming the first such option.
+        ExportError: saying what to do instead.
     """
     if args.int8:
         raise ExportError(
