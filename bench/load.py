@@ -603,7 +603,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                 log = REPO / "runs" / "load" / f"server-{os.getpid()}-{name or 'default'}.log"
                 settings = dict(settings)
                 checkout = settings.pop("CHECKOUT", None)
-                model = Path(settings.pop("MODEL", args.model)).resolve()
+                model = variant_model(settings)
+                settings.pop("MODEL", None)
                 service = stack.enter_context(
                     ServiceProcess(
                         model,

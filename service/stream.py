@@ -424,5 +424,5 @@ def process_frame(engine: Engine, stream: StreamState, rgb: UInt8Image) -> Horiz
     frame = stream.next_frame()
     (result,) = engine.run([prepared.image], [stream.state_for(prepared.input_size)])
     point = stream.epipole_for(prepared.motion)
-    segments = prepared.find_segments() if stream.uses_edges else None
+    segments = prepared.find_segments()  # None unless prepared with the stream's edges
     return stream.observe(frame, prepared.fit, result, segments, prepared.motion, point)

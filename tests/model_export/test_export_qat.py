@@ -116,9 +116,16 @@ def content_qat(tmp_path_factory: pytest.TempPathFactory) -> tuple[torch.nn.Modu
         patch.chdir(folder)  # the shapes' parity frames: synthetic, not data_cache's
         triton = ["--triton-repo", str(folder / "triton")]
         assert cli.main([*argv, "--verify-shapes", "96x64", *triton]) == 0
-        with pytest.raises(cli.ExportError, match="multiple of 32"):
-            cli.run(cli.build_parser().parse_args([*argv, "--verify-shapes", "160x48"]))
     return model, out, json.loads((folder / "qat_content.export.json").read_text())
+
+
+def test_a_shape_the_rule_never_takes_is_refused_before_the_export(tmp_path: Path) -> None:
+    checkpoint = save_checkpoint(tmp_path / "qat.pt", calibrated(96, 64), epoch=1)
+    out = tmp_path / "never.onnx"
+    argv = ["--checkpoint", str(checkpoint), "--out", str(out), "--verify", "--content-shaped"]
+    with pytest.raises(cli.ExportError, match="multiple of 32"):
+        cli.run(cli.build_parser().parse_args([*argv, "--verify-shapes", "160x48"]))
+    assert not out.exists()
 
 
 def test_a_content_shaped_qat_export_is_int8_with_the_rule_and_matches_torch(

@@ -15,14 +15,19 @@ from service.process import ServiceProcess
 pytestmark = pytest.mark.slow
 
 
+@pytest.fixture
+def bench(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, load_script: Callable[[str], ModuleType]
+) -> ModuleType:
+    """``bench/load.py`` on synthetic frames (KITTI's taken away)."""
+    module = load_script("bench/load.py")
+    monkeypatch.setattr(module, "KITTI_FRAMES", tmp_path / "absent")
+    return module
+
+
 def test_the_load_benchmark_runs_on_synthetic_frames(
-    toy_models: dict[str, Path],
-    tmp_path: Path,
-    monkeypatch: pytest.MonkeyPatch,
-    load_script: Callable[[str], ModuleType],
+    toy_models: dict[str, Path], bench: ModuleType
 ) -> None:
-    bench = load_script("bench/load.py")
-    monkeypatch.setattr(bench, "KITTI_FRAMES", tmp_path / "absent")
     frames, source = bench.load_frames(3, 80)
     assert len(frames) == 3 and source.startswith("synthetic")
     engine = bench.engine_best(toy_models["temporal"], 1, (1, 2), 0.05, paced_calls=2)
@@ -43,13 +48,8 @@ def test_the_load_benchmark_runs_on_synthetic_frames(
 
 
 def test_each_variant_is_set_beside_the_engine_of_the_model_it_serves(
-    toy_models: dict[str, Path],
-    tmp_path: Path,
-    monkeypatch: pytest.MonkeyPatch,
-    load_script: Callable[[str], ModuleType],
+    toy_models: dict[str, Path], bench: ModuleType, tmp_path: Path
 ) -> None:
-    bench = load_script("bench/load.py")
-    monkeypatch.setattr(bench, "KITTI_FRAMES", tmp_path / "absent")
     other = toy_models["stateless"]
     results = bench.main(
         [
