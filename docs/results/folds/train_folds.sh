@@ -70,6 +70,13 @@ case $run in
       # r9 (session 20): r6 at twice the budget (24 epochs, 2,880 steps), the one change: the
       # budget of the fast model (docs/results/fast/train_fast.sh), on the folds
       r9) stage="${R4/--epochs 12/--epochs 24} --model-option $(shape 320x96) pool=moment";;
+      # r6dN (session 24): r6 on fold A with its stills cut to N of the 46 drives
+      # (data_cache/folds/a/train_stills_N, drives_curve.sh; N=0 drops the source)
+      r6d*) n=${recipe#r6d}
+        [ "$fold" = a ] || { echo "r6d runs are fold A's" >&2; exit 2; }
+        stills="imu:$F/a/train_stills_$n:0.25"; [ "$n" = 0 ] && stills=""
+        data="${data/imu:$F\/a\/train_stills:0.25/$stills}"
+        stage="$R4 --model-option $(shape 320x96) pool=moment";;
       *) echo "unknown recipe $recipe" >&2; exit 2;;
     esac
     stage="$stage --data $data --val $val";;
