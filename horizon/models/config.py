@@ -9,7 +9,7 @@ from typing import Any
 from horizon.models.convlstm import CELLS
 from horizon.models.errors import ModelError
 
-BACKBONES = ("resnet18", "effnet_lite0")
+BACKBONES = ("resnet18", "effnet_lite0", "effnet_lite1")
 KINDS = ("temporal", "single", "tcn")
 FITS = ("letterbox", "resize")
 POOLS = ("mean", "moment")
@@ -21,7 +21,8 @@ class ModelConfig:
 
     Attributes:
         name: preset name (informational once built).
-        backbone: ``"resnet18"`` or ``"effnet_lite0"``.
+        backbone: ``"resnet18"``, ``"effnet_lite0"`` or ``"effnet_lite1"`` (Lite0 with more
+            blocks per stage, :mod:`horizon.models.efficientnet`).
         kind: ``"temporal"`` (ConvLSTMs), ``"single"`` (no memory) or ``"tcn"`` (causal temporal convs).
         cell: ConvLSTM cell, ``"proposed"``, ``"naive_residual"`` or ``"plain"`` (kind temporal).
         temporal: ``False`` resets the ConvLSTM state at every step (the non-temporal ablation; such
@@ -32,7 +33,8 @@ class ModelConfig:
         fit: how frames are fitted to the input, ``"letterbox"`` (uniform scale + pad) or
             ``"resize"`` (non-uniform); a data-pipeline setting carried with the model.
         init: ``"random"``, ``"imagenet"`` (EfficientNet: the installed wheel's weights) or
-            ``"imagenet:PATH"`` (a torchvision ``resnet18`` file, or an EfficientNet-Lite0 ``.pth``).
+            ``"imagenet:PATH"`` (a torchvision ``resnet18`` file, or the EfficientNet-Lite variant's
+            ``.pth``).
         tcn_widths: temporal widths of the TCN convs (kind tcn), in pairs.
         reduce_channels: 1x1 conv reducing the backbone features to this many channels before the
             temporal part (0 = none). The EfficientNet presets use 128 on the 320-channel
@@ -96,9 +98,9 @@ class ModelConfig:
             raise ModelError(
                 f"{self.name}: reduce_channels must be >= 0, got {self.reduce_channels}"
             )
-        if self.qat and (self.backbone != "effnet_lite0" or not self.reduce_channels):
+        if self.qat and (self.backbone == "resnet18" or not self.reduce_channels):
             raise ModelError(
-                f"{self.name}: qat (quantisation-aware training) covers the EfficientNet-Lite0 "
+                f"{self.name}: qat (quantisation-aware training) covers an EfficientNet-Lite "
                 f"trunk and its 1x1 reduction only; got backbone {self.backbone!r} with "
                 f"reduce_channels={self.reduce_channels}"
             )

@@ -41,13 +41,11 @@ class HorizonNet(nn.Module):
     def __init__(self, config: ModelConfig) -> None:
         super().__init__()
         self.config = config
-        backbone: (
-            resnet.ResNet18 | efficientnet.EfficientNetLite0 | quantized.QuantEfficientNetLite0
-        )
+        backbone: resnet.ResNet18 | efficientnet.EfficientNetLite | quantized.QuantEfficientNetLite
         if config.backbone == "resnet18":
             backbone = resnet.ResNet18(include_layer4=config.kind != "tcn")
         else:
-            backbone = efficientnet.EfficientNetLite0(include_head=False)
+            backbone = efficientnet.EfficientNetLite(config.backbone, include_head=False)
         self.backbone: nn.Module = backbone
         channels = backbone.out_channels
         self.reduce: nn.Module = nn.Identity()
@@ -102,8 +100,8 @@ class HorizonNet(nn.Module):
         if self.config.qat:
             raise ModelError(f"{self.config.name}: the trunk is already quantisation-aware")
         config = self.config.replace(qat=True)  # validates the combination
-        assert isinstance(self.backbone, efficientnet.EfficientNetLite0)
-        self.backbone = quantized.QuantEfficientNetLite0(self.backbone)
+        assert isinstance(self.backbone, efficientnet.EfficientNetLite)
+        self.backbone = quantized.QuantEfficientNetLite(self.backbone)
         self.reduce = quantized.quantize_reduction(self.reduce)
         self.config = config
 
@@ -272,6 +270,6 @@ def build_model(config: ModelConfig, load_weights: bool = True) -> HorizonNet:
         assert isinstance(model.backbone, resnet.ResNet18)
         resnet.load_imagenet(model.backbone, path)
     else:
-        assert isinstance(model.backbone, efficientnet.EfficientNetLite0)
+        assert isinstance(model.backbone, efficientnet.EfficientNetLite)
         efficientnet.load_imagenet(model.backbone, path)
     return model

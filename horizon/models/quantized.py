@@ -1,4 +1,4 @@
-"""Quantisation-aware training of the EfficientNet-Lite0 trunk: fake int8 the way onnxruntime runs it.
+"""Quantisation-aware training of an EfficientNet-Lite trunk: fake int8 the way onnxruntime runs it.
 
 ``config.qat`` (``horizon train --qat``) replaces the trunk, the backbone and the 1x1 reduction, by
 the same convolutions with every BatchNorm folded into its conv (from the running statistics) and
@@ -320,14 +320,14 @@ class QuantMBConvBlock(nn.Module):
 INPUT_QUANT = (1.0 / efficientnet.PIXEL_SCALE, int(efficientnet.PIXEL_MEAN))
 
 
-class QuantEfficientNetLite0(nn.Module):
-    """The EfficientNet-Lite0 feature trunk (no head) with fused, fake-quantised convs.
+class QuantEfficientNetLite(nn.Module):
+    """An EfficientNet-Lite feature trunk (no head) with fused, fake-quantised convs.
 
     ``forward`` takes the normalised input (:func:`horizon.models.efficientnet.normalize`) and
     returns the stride-32 features, (B, 320, ceil(H/32), ceil(W/32)), quantised.
     """
 
-    def __init__(self, backbone: efficientnet.EfficientNetLite0) -> None:
+    def __init__(self, backbone: efficientnet.EfficientNetLite) -> None:
         super().__init__()
         if backbone.include_head:
             raise ModelError("QAT covers the feature trunk only: build the backbone without head")

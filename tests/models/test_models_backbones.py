@@ -35,6 +35,7 @@ _TV_CONVS = [
 ]
 TORCHVISION_PARAMS = 11_689_512
 EFFNET_PARAMS = 4_652_008
+EFFNET_LITE1_PARAMS = 5_416_680
 # ImageNet classes that are road vehicles or their parts.
 VEHICLE_CLASSES = {
     407, 436, 468, 511, 555, 569, 609, 627, 654, 656, 661, 675, 705, 717, 734, 751, 779, 817,
@@ -109,16 +110,44 @@ def test_resnet_imagenet_init_errors_are_actionable(tmp_path: Path) -> None:
         create_model("single_resnet18", init=f"imagenet:{bad}")
 
 
-def test_efficientnet_loads_all_wheel_keys_strictly() -> None:
-    path = efficientnet.imagenet_weights_path()
+@pytest.mark.parametrize(
+    ("variant", "keys", "params"),
+    [("effnet_lite0", 296, EFFNET_PARAMS), ("effnet_lite1", 386, EFFNET_LITE1_PARAMS)],
+)
+def test_efficientnet_loads_all_wheel_keys_strictly(variant: str, keys: int, params: int) -> None:
+    path = efficientnet.imagenet_weights_path(variant)
     state = torch.load(path, map_location="cpu", weights_only=True)
-    model = efficientnet.EfficientNetLite0(include_head=True)
+    model = efficientnet.EfficientNetLite(variant, include_head=True)
     assert set(model.state_dict()) == set(state)
-    assert len(state) == 296
+    assert len(state) == keys == efficientnet.VARIANTS[variant].keys
     efficientnet.load_imagenet(model)
-    assert sum(p.numel() for p in model.parameters()) == EFFNET_PARAMS
+    assert sum(p.numel() for p in model.parameters()) == params
     for k, v in model.state_dict().items():
         assert torch.equal(v, state[k]), k
+
+
+def test_lite1_trunk_is_lite0_deeper_at_the_same_stride() -> None:
+    lite0 = create_model("single_effnet", input_width=128, input_height=64, init="random")
+    lite1 = create_model(
+        "single_effnet", input_width=128, input_height=64, init="random", backbone="effnet_lite1"
+    )
+    assert len(lite0.backbone._blocks) == 16
+    assert len(lite1.backbone._blocks) == 21
+    x = torch.rand(1, 3, 64, 128) * 255
+    with torch.no_grad():
+        assert (
+            lite0.backbone.features(x).shape == lite1.backbone.features(x).shape == (1, 320, 2, 4)
+        )
+    # a lite0 file does not load into a lite1 trunk (the error names the variant)
+    with pytest.raises(ModelError, match="effnet_lite1"):
+        efficientnet.load_imagenet(lite1.backbone, efficientnet.imagenet_weights_path())
+
+
+def test_unknown_efficientnet_variant_is_refused() -> None:
+    with pytest.raises(ModelError, match="effnet_lite7"):
+        efficientnet.EfficientNetLite("effnet_lite7")
+    with pytest.raises(ModelError, match="unknown backbone"):
+        create_model("single_effnet", backbone="effnet_lite7")
 
 
 def test_effnet_preset_trunk_comes_from_the_wheel() -> None:
@@ -145,7 +174,7 @@ def _kitti_frames(root: Path) -> list[np.ndarray]:
 
 def test_efficientnet_imagenet_top5_sees_vehicles_on_kitti(kitti_raw: Path) -> None:
     """Weights, SAME padding and (x - 127) / 128 are right: KITTI street scenes look like vehicles."""
-    model = efficientnet.EfficientNetLite0(include_head=True)
+    model = efficientnet.EfficientNetLite(include_head=True)
     efficientnet.load_imagenet(model)
     model.eval()
     frames = _kitti_frames(kitti_raw)

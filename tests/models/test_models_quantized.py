@@ -87,7 +87,7 @@ def test_the_fake_int8_network_stays_close_to_the_float_one() -> None:
 def test_calibrated_ranges_suit_the_int8_engine() -> None:
     qat = _calibrated(_float_model())
     backbone = qat.backbone
-    assert isinstance(backbone, quantized.QuantEfficientNetLite0)
+    assert isinstance(backbone, quantized.QuantEfficientNetLite)
     assert (backbone.input_quant.scale_value, backbone.input_quant.zero_point_value) == (
         1 / 128,
         127,
@@ -126,10 +126,12 @@ def test_a_qat_checkpoint_round_trips_with_its_calibration(tmp_path: Path) -> No
 
 
 def test_unsupported_combinations_say_what_is_supported() -> None:
-    with pytest.raises(ModelError, match="EfficientNet-Lite0"):
+    with pytest.raises(ModelError, match="EfficientNet-Lite trunk"):
         create_model("tchl_resnet18", init="random", qat=True)
     with pytest.raises(ModelError, match="reduce_channels=0"):
         create_model("naive_effnet", **TINY, reduce_channels=0, qat=True)
+    lite1 = create_model("naive_effnet", **TINY, backbone="effnet_lite1", qat=True)
+    assert len(quantized.quantized_convs(lite1)) == 64  # stem, 21 blocks, the reduction
     qat = create_model("naive_effnet", **TINY, qat=True)
     with pytest.raises(ModelError, match="already"):
         qat.quantize_trunk()

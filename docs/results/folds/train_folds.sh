@@ -70,6 +70,10 @@ case $run in
       # r9 (session 20): r6 at twice the budget (24 epochs, 2,880 steps), the one change: the
       # budget of the fast model (docs/results/fast/train_fast.sh), on the folds
       r9) stage="${R4/--epochs 12/--epochs 24} --model-option $(shape 320x96) pool=moment";;
+      # r10 (session 24): r6 with the next trunk of the family, EfficientNet-Lite1 (21 blocks
+      # against 16, the same widths), its stem and first two stages frozen as r6's (blocks 0-3)
+      r10) stage="$R4 --model-option $(shape 320x96) pool=moment backbone=effnet_lite1 \
+        --freeze-prefix $stem $(blocks 3)";;
       # r6dN (session 24): r6 on fold A with its stills cut to N of the 46 drives
       # (data_cache/folds/a/train_stills_N, drives_curve.sh; N=0 drops the source)
       r6d*) n=${recipe#r6d}
