@@ -130,8 +130,8 @@ class EfficientNetLite(nn.Module):
     Args:
         variant: a key of :data:`VARIANTS`.
         include_head: keep the 1280-channel head conv and the ImageNet classifier ``_fc`` (needed for
-            classification and for a strict load of all the wheel's keys). Without it the network ends at the
-            320-channel stride-32 features of the last block.
+            classification and for a strict load of all the wheel's keys). Without it the network
+            ends at the 320-channel stride-32 features of the last block.
         num_classes: classifier outputs when ``include_head``.
 
     ``forward`` takes RGB in [0, 255] already normalised by :func:`normalize`; it returns the
