@@ -69,7 +69,7 @@ def test_qat_from_a_float_checkpoint_calibrates_trains_and_resumes_exactly(
 def test_qat_refuses_a_trunk_it_cannot_quantise(tiny: Path, tmp_path: Path) -> None:
     argv = _argv(tiny, tmp_path / "resnet", "--qat", "--model-option", *TINY_MODEL)
     argv[argv.index("naive_effnet")] = "tchl_resnet18"
-    with pytest.raises(training.TrainingError, match="EfficientNet-Lite0"):
+    with pytest.raises(training.TrainingError, match="EfficientNet-Lite trunk"):
         training.main(argv)
     with pytest.raises(training.TrainingError, match="at least one batch"):
         training.main([*argv, "--qat-calibration-steps", "0"])
