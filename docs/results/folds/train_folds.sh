@@ -74,6 +74,9 @@ case $run in
       # against 16, the same widths), its stem and first two stages frozen as r6's (blocks 0-3)
       r10) stage="$R4 --model-option $(shape 320x96) pool=moment backbone=effnet_lite1 \
         --freeze-prefix $stem $(blocks 3)";;
+      # r11 (session 24): r6 with a wider fixed mount error for the imu: clips, +-12 degrees of
+      # roll and pitch and 3 of yaw (the default 8 8 2; the re-mounted validation reaches 8)
+      r11) stage="$R4 --model-option $(shape 320x96) pool=moment --mount-deg 12 12 3";;
       # r6dN (session 24): r6 on fold A with its stills cut to N of the 46 drives
       # (data_cache/folds/a/train_stills_N, drives_curve.sh; N=0 drops the source)
       r6d*) n=${recipe#r6d}
