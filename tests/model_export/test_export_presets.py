@@ -42,6 +42,18 @@ def test_other_presets_at_a_small_input(name: str, tmp_path: Path) -> None:
     _parity(name, tmp_path, steps=16, input_width=128, input_height=64)
 
 
+# the deeper trunk of the family (backbone=effnet_lite1) under the default's architecture
+def test_a_lite1_trunk_exports_with_parity(tmp_path: Path) -> None:
+    _parity(
+        "naive_effnet",
+        tmp_path,
+        steps=16,
+        input_width=128,
+        input_height=64,
+        backbone="effnet_lite1",
+    )
+
+
 @pytest.mark.slow
 def test_export_a_real_checkpoint_end_to_end(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]

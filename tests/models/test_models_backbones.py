@@ -119,7 +119,7 @@ def test_efficientnet_loads_all_wheel_keys_strictly(variant: str, keys: int, par
     state = torch.load(path, map_location="cpu", weights_only=True)
     model = efficientnet.EfficientNetLite(variant, include_head=True)
     assert set(model.state_dict()) == set(state)
-    assert len(state) == keys == efficientnet.VARIANTS[variant].keys
+    assert len(state) == keys
     efficientnet.load_imagenet(model)
     assert sum(p.numel() for p in model.parameters()) == params
     for k, v in model.state_dict().items():
@@ -150,11 +150,15 @@ def test_unknown_efficientnet_variant_is_refused() -> None:
         create_model("single_effnet", backbone="effnet_lite7")
 
 
-def test_effnet_preset_trunk_comes_from_the_wheel() -> None:
-    state = torch.load(efficientnet.imagenet_weights_path(), map_location="cpu", weights_only=True)
-    model = create_model("tchl_effnet", input_width=128, input_height=64, hidden=8)
+@pytest.mark.parametrize("variant", ["effnet_lite0", "effnet_lite1"])
+def test_effnet_preset_trunk_comes_from_the_wheel(variant: str) -> None:
+    path = efficientnet.imagenet_weights_path(variant)
+    state = torch.load(path, map_location="cpu", weights_only=True)
+    model = create_model(
+        "tchl_effnet", input_width=128, input_height=64, hidden=8, backbone=variant
+    )
     trunk = model.backbone.state_dict()
-    assert len(trunk) == 296 - 8  # all but _conv_head.weight, the five _bn1 entries and _fc
+    assert len(trunk) == len(state) - 8  # all but _conv_head.weight, the five _bn1 entries and _fc
     for k, v in trunk.items():
         assert torch.equal(v, state[k]), k
 

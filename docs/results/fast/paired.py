@@ -3,8 +3,8 @@
     python docs/results/fast/paired.py runs/fast/eval/f6 runs/fast/eval/default SET [SET ...]
 
 Reads ``A/SET/per_frame.csv`` and ``B/SET/per_frame.csv`` (``horizon evaluate``'s rows of the same
-frames) and resamples the set's frame indices with replacement, 2,000 times (seed 0), in runs of
-``--block`` consecutive frames (10, a second at 10 Hz: a served answer carries its state from frame
+frames) and resamples the set's frame indices with replacement, 2,000 times (seed 0, per set), in runs of
+``--block`` consecutive frames (10, a second at 10 Hz, wrapping past the last frame: a served answer carries its state from frame
 to frame, so neighbours are not independent draws). A re-mounted set's copies share their frame
 indices (one draw takes frame i of every copy), so a frame that is hard in every copy counts as
 one frame, not six. Prints the difference of ``A - B`` in AUC points
@@ -28,10 +28,11 @@ def errors(path: Path, row: str) -> tuple[np.ndarray, list[str]]:
     with path.open() as f:
         rows = list(csv.DictReader(f))
     copies = sorted({r["sequence"] for r in rows})
-    frames = sorted({int(r["frame"]) for r in rows})
+    frames = {f: j for j, f in enumerate(sorted({int(r["frame"]) for r in rows}))}
+    where = {c: i for i, c in enumerate(copies)}
     table = np.full((len(copies), len(frames)), np.nan)
     for r in rows:
-        table[copies.index(r["sequence"]), frames.index(int(r["frame"]))] = float(r[f"{row}_error"])
+        table[where[r["sequence"]], frames[int(r["frame"])]] = float(r[f"{row}_error"])
     return table, copies
 
 
@@ -49,8 +50,8 @@ def main() -> None:
     parser.add_argument("--draws", type=int, default=2000)
     parser.add_argument("--block", type=int, default=10)
     args = parser.parse_args()
-    rng = np.random.default_rng(0)
     for name in args.sets:
+        rng = np.random.default_rng(0)  # each set its own draws, whatever the order of the sets
         a, copies = errors(args.a / name / "per_frame.csv", args.row)
         b, other = errors(args.b / name / "per_frame.csv", args.row)
         if copies != other or a.shape != b.shape:
