@@ -77,9 +77,15 @@ def agreement(
 
 
 def refined_auc(
-    path: Path, methods: list[str], window_deg: float, min_length: float, lsd_scale: float = 0.8
+    path: Path,
+    methods: list[str],
+    window_deg: float,
+    min_length: float,
+    lsd_scale: float = 0.8,
+    default_intrinsics: bool = False,
 ) -> list[str]:
-    """Markdown rows: per method of a ``per_frame.csv``, AUC before and after :func:`refine`."""
+    """Markdown rows: per method of a ``per_frame.csv``, AUC before and after :func:`refine` (with
+    the label's intrinsics, or the service's default ones for the image's size)."""
     errors: dict[str, list[float]] = defaultdict(list)
     labels: dict[str, dict[int, FrameLabel]] = {}
     with path.open(newline="") as handle:
@@ -91,8 +97,8 @@ def refined_auc(
         label = labels[folder][int(row["frame"])]
         image = cv2.imread(str(Path(folder) / label.image))
         segments = segments_of(image, min_length, lsd_scale)
-        k = Intrinsics.from_matrix(label.K)
         size = (label.width, label.height)
+        k = Intrinsics.default_for(*size) if default_intrinsics else Intrinsics.from_matrix(label.K)
         truth = Horizon(*size, float(row["true_y_left"]), float(row["true_y_right"]))
         for method in methods:
             line = Horizon(*size, float(row[f"{method}_y_left"]), float(row[f"{method}_y_right"]))
@@ -123,6 +129,12 @@ def main(argv: list[str]) -> int:
         help="LSD's down-sampling (0.8, OpenCV's default, gave the folds README's numbers; the "
         "service uses horizon.edges.LSD_SCALE)",
     )
+    parser.add_argument(
+        "--default-intrinsics",
+        action="store_true",
+        help="turn lines with the service's default intrinsics (60 degrees wide, centred), as a "
+        "client that sends none gets, instead of the label's",
+    )
     args = parser.parse_args(argv)
     if args.folders:
         print(
@@ -136,7 +148,14 @@ def main(argv: list[str]) -> int:
         for path in args.refine:
             print(
                 "\n".join(
-                    refined_auc(path, args.methods, args.window, args.min_length, args.lsd_scale)
+                    refined_auc(
+                        path,
+                        args.methods,
+                        args.window,
+                        args.min_length,
+                        args.lsd_scale,
+                        args.default_intrinsics,
+                    )
                 ),
                 flush=True,
             )
