@@ -99,7 +99,11 @@ def test_moment_pooling_exports_with_a_dynamic_width(tmp_path: Path) -> None:
     width = torch.export.Dim("w", min=2, max=64)
     with torch.no_grad():
         program = torch.onnx.export(
-            Pool(), (traced,), dynamo=True, dynamic_shapes=({3: width},), external_data=False
+            Pool().eval(),
+            (traced,),
+            dynamo=True,
+            dynamic_shapes=({3: width},),
+            external_data=False,
         )
     assert program is not None
     path = tmp_path / "pool.onnx"
