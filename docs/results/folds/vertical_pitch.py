@@ -5,9 +5,10 @@
 World verticals converge at the zenith ``K up``. Rolling the camera turns them all alike (what
 :func:`horizon.edges.refine` reads); pitching it turns each by about ``(x - cx) / f`` times the
 pitch (keystone), so the spread of their lean across the image carries the pitch. For each labelled
-frame this finds the segments (:func:`horizon.edges.find_segments`, the service's settings), keeps
-those within ``--window`` degrees of a start's zenith, and searches roll and pitch within
-``--span`` degrees of the start for the least length-weighted truncated deviation
+frame (with its label's intrinsics) this finds the segments (:func:`horizon.edges.find_segments`,
+the service's settings), keeps those within ``--window`` degrees of a start's zenith, and searches
+roll and pitch within ``--span`` degrees of the start for the least length-weighted truncated
+deviation
 (``min(|dev|, --clip)``). It prints, per folder, the AUC of the start, of the start turned by the
 edges (roll only, the service today) and of the fitted roll and pitch; and the fitted pitch's
 error. Starts: the training mean's line (what a still of an unseen rig gets) and the truth moved by
