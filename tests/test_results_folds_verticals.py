@@ -11,6 +11,7 @@ from types import ModuleType
 import pytest
 from test_edges import write_drawn_dataset
 
+from horizon.data.labels import read_labels
 from horizon.geometry import Pose
 
 TRUE = Pose(3.0, 2.0)
@@ -29,3 +30,29 @@ def test_agreement_end_to_end(verticals: ModuleType, tmp_path: Path) -> None:
     assert abs(float(cells[2])) < 0.2
     assert abs(abs(float(cells[4])) - TRUE.roll_deg) < 0.5
     assert float(cells[5]) == pytest.approx(TRUE.roll_deg, abs=1e-6)
+
+
+@pytest.mark.parametrize("default_intrinsics", [False, True])
+def test_refine_turns_a_level_line_to_the_drawn_roll(
+    verticals: ModuleType, tmp_path: Path, default_intrinsics: bool
+) -> None:
+    root = write_drawn_dataset(tmp_path / "data", TRUE, frames=2)
+    sequence = root / "drawn"
+    rows = ["sequence,frame,true_y_left,true_y_right,level_y_left,level_y_right"]
+    for label in read_labels(sequence):
+        centre = 0.5 * (label.y_left + label.y_right)
+        rows.append(
+            f"drawn@{sequence},{label.frame},{label.y_left},{label.y_right},{centre},{centre}"
+        )
+    path = tmp_path / "run" / "per_frame.csv"
+    path.parent.mkdir()
+    path.write_text("\n".join(rows) + "\n")
+    (row,) = verticals.refined_auc(
+        path, ["level"], 6.0, 15.0, default_intrinsics=default_intrinsics
+    )
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[:2] == ["run", "level"]
+    before, after = float(cells[2]), float(cells[3])
+    # a 3-degree roll leaves a level line's borders 0.05 of the height off; turned, the
+    # line is the truth's to a fraction of a degree (a slightly wrong focal length too)
+    assert before < 85.0 and after > 95.0, (before, after)
