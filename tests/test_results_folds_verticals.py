@@ -53,6 +53,8 @@ def test_refine_turns_a_level_line_to_the_drawn_roll(
     cells = [c.strip() for c in row.strip("|").split("|")]
     assert cells[:2] == ["run", "level"]
     before, after = float(cells[2]), float(cells[3])
-    # a 3-degree roll leaves a level line's borders 0.05 of the height off; turned, the
-    # line is the truth's to a fraction of a degree (a slightly wrong focal length too)
+    # a 3-degree roll leaves a level line's borders 0.05 of the height off; turned, the line is
+    # the truth's to a fraction of a degree. At this 2-degree pitch the service's default focal
+    # length (554 px against the label's 300) turns it as well (99.22 against 99.21): the case
+    # shows the default-intrinsics path runs and turns, not which focal length it used.
     assert before < 85.0 and after > 95.0, (before, after)

@@ -1,4 +1,5 @@
-"""Backbones: torchvision-compatible ResNet18 names, the EfficientNet-Lite0 and -Lite1 wheels' weights."""
+"""Backbones: torchvision-compatible ResNet18 names, the EfficientNet-Lite0 and -Lite1 wheels'
+weights."""
 
 from __future__ import annotations
 

@@ -2,14 +2,14 @@
 
     python docs/results/fast/paired.py runs/fast/eval/f6 runs/fast/eval/default SET [SET ...]
 
-Reads ``A/SET/per_frame.csv`` and ``B/SET/per_frame.csv`` (``horizon evaluate``'s rows of the same
-frames) and resamples the set's frame indices with replacement, 2,000 times (seed 0, per set), in runs of
-``--block`` consecutive frames (10, a second at 10 Hz, wrapping past the last frame: a served answer carries its state from frame
-to frame, so neighbours are not independent draws). A re-mounted set's copies share their frame
-indices (one draw takes frame i of every copy), so a frame that is hard in every copy counts as
-one frame, not six. Prints the difference of ``A - B`` in AUC points
-for the served row (``model_calibrated_motion``; ``--row`` for another) with its 90 % interval and
-the share of draws under -1 (issue 31's one-point rule).
+Reads ``A/SET/per_frame.csv`` and ``B/SET/per_frame.csv`` (``horizon evaluate``'s rows of the
+same frames) and resamples the set's frame indices with replacement, 2,000 times (seed 0, per
+set), in runs of ``--block`` consecutive frames (10, a second at 10 Hz, wrapping past the last
+frame: a served answer carries its state from frame to frame, so neighbours are not independent
+draws). A re-mounted set's copies share their frame indices (one draw takes frame i of every
+copy), so a frame that is hard in every copy counts as one frame, not six. Prints the difference
+of ``A - B`` in AUC points for the served row (``model_calibrated_motion``; ``--row`` for another)
+with its 90 % interval and the share of draws under -1 (issue 31's one-point rule).
 """
 
 from __future__ import annotations

@@ -67,6 +67,11 @@ def offset_scores(
     return support, best_x
 
 
+def percent(errors: np.ndarray) -> float:
+    """AUC in percent; NaN for no frames."""
+    return 100 * horizon_auc(errors) if len(errors) else float("nan")
+
+
 def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--train-mean-from", nargs="+", type=Path, required=True)
@@ -109,11 +114,10 @@ def main(argv: list[str]) -> int:
                 signed.append(mid / h)
                 conf.append(support[j] >= args.min_support * label.width)
         s, e, c, m = map(np.asarray, (start_err, est_err, conf, signed))
-        auc = lambda v: 100 * horizon_auc(v) if len(v) else float("nan")  # noqa: E731
         print(
-            f"| {folder} | {len(s)} | {auc(s):.2f} | {auc(e):.2f} | {1000 * m.mean():+.0f}: "
-            f"{1000 * np.median(np.abs(m)):.0f} | {int(c.sum())} | {auc(s[c]):.2f} "
-            f"| {auc(e[c]):.2f} |",
+            f"| {folder} | {len(s)} | {percent(s):.2f} | {percent(e):.2f} "
+            f"| {1000 * m.mean():+.0f}: {1000 * np.median(np.abs(m)):.0f} | {int(c.sum())} "
+            f"| {percent(s[c]):.2f} | {percent(e[c]):.2f} |",
             flush=True,
         )
     return 0

@@ -1,4 +1,4 @@
-"""Do the image's verticals show the pitch too? A probe for single frames of an unseen rig (issue 30).
+"""Do a still's verticals show its pitch too? A probe for single frames of an unseen rig (issue 30).
 
     python docs/results/folds/vertical_pitch.py --train-mean-from TRAIN... --data FOLDER [...]
 

@@ -5,9 +5,9 @@
 Each labelled frame goes through the service's own path for one image (:func:`service.stream.
 process_frame` on a fresh stream: the model from a zero state, the service's default intrinsics),
 and its line is then turned about the principal point until the frame's near-vertical edges agree
-with it (:func:`horizon.edges.refine` on :meth:`service.framing.PreparedFrame.find_segments`,
-the segments a stream with ``calibration.edges`` uses). Prints, per folder, the AUC of both, the
-frames the edges turned, and the border bias (x 10^-3 of the height).
+with it (:func:`horizon.edges.refine` on the frame's segments, found in its grey image as a stream
+with ``calibration.edges`` finds them). Prints, per folder, the AUC of both, the frames the edges
+turned, and the border bias (x 10^-3 of the height).
 """
 
 from __future__ import annotations
@@ -16,11 +16,11 @@ import argparse
 import sys
 from pathlib import Path
 
-import cv2
 import numpy as np
 
+from horizon.data.datasets import load_rgb
 from horizon.data.labels import find_sequences, read_labels
-from horizon.edges import refine
+from horizon.edges import find_segments, refine
 from horizon.geometry import Horizon, max_horizon_error
 from horizon.metrics import horizon_auc
 from service.engine import Engine
@@ -54,15 +54,10 @@ def main(argv: list[str]) -> int:
         used = 0
         for sequence in find_sequences(folder):
             for label in read_labels(sequence):
-                bgr = cv2.imread(str(sequence / label.image))
-                if bgr is None:
-                    raise SystemExit(f"{sequence / label.image}: cannot read the image")
-                rgb = np.ascontiguousarray(bgr[:, :, ::-1])
+                rgb = load_rgb(sequence / label.image)
                 stream = StreamState.for_engine(engine, "rest", "", smoothing=1.0)
                 estimate = process_frame(engine, stream, rgb)
-                segments = engine.prepare(rgb, edges=True).find_segments()
-                assert segments is not None
-                turn = refine(estimate.raw, estimate.intrinsics, segments)
+                turn = refine(estimate.raw, estimate.intrinsics, find_segments(rgb))
                 used += turn.segments > 0
                 raw.append(estimate.raw)
                 turned.append(turn.horizon)
